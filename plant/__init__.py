@@ -1,0 +1,1 @@
+"""The SbW vehicle plant: true physics, sensors, fault injection and scenarios."""

@@ -1,0 +1,1 @@
+"""Lockstep simulation and scoring harness: runs the plant and the ECU together (imports both)."""
