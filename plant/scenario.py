@@ -1,0 +1,259 @@
+"""Scenarios: a TOML file per test drive (excitation, noise, faults), strictly validated.
+
+Schema (keys of the tables: :mod:`plant.excitation`, :mod:`plant.faults`)::
+
+    name = "paper-fig8"          # required, non-empty
+    description = "..."          # optional
+    duration = 14.0              # s, > 0, required
+    speed = 7.0                  # m/s, > 0, required
+    seed = 1                     # int ≥ 0, optional (default 0)
+    model_mismatch = 0.0         # optional, in (-1, 1): see PlantParameters.with_model_mismatch
+    [excitation]                 # required
+    [noise]                      # optional: sideslip, yaw_rate, steering_angle, steering_rate
+                                 #           (1-sigma, SI, ≥ 0, missing = 0); omit = noise-free
+    [[fault]]                    # zero or more
+
+Every problem (unknown key at any level, wrong type, NaN/inf, out of range, unknown kind,
+target or shape, missing required key, start ≥ end) raises
+:class:`~sbwbus.errors.ConfigError` with one line naming the file, the key and the value, e.g.
+``plant/scenarios/x.toml: fault[0].start = 10.0 must be < fault[0].end = 4.0``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+
+from plant.excitation import EXCITATION_KINDS, KIND_KEYS, ExcitationSpec
+from plant.faults import FAULT_SHAPES, FAULT_TARGETS, MULTIPLICATIVE_TARGETS, SHAPE_KEYS, FaultSpec
+from plant.params import MISMATCH_SIGNS, PACKAGE_DIR, check_number, display_path
+from plant.sensors import SensorNoise
+from sbwbus.errors import ConfigError
+
+SCENARIO_DIR = PACKAGE_DIR / "scenarios"
+_MISSING = object()
+_TOP_KEYS = ("name", "description", "duration", "speed", "seed", "model_mismatch",
+             "excitation", "noise", "fault")
+_NOISE_KEYS = ("sideslip", "yaw_rate", "steering_angle", "steering_rate")
+_FAULT_COMMON_KEYS = ("target", "shape", "start", "end")
+_MISMATCH_SIGN = dict(MISMATCH_SIGNS)
+_NOMINAL_FIELD = {"cornering_stiffness": "front_cornering_stiffness_n_per_rad",
+                  "damping": "steering_damping_n_m_s_per_rad"}
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Scenario:
+    """A validated scenario; ``source`` is the file it came from (for messages)."""
+
+    name: str
+    description: str
+    duration_s: float
+    speed_m_per_s: float
+    seed: int
+    excitation: ExcitationSpec
+    noise: SensorNoise = SensorNoise()
+    faults: tuple[FaultSpec, ...] = ()
+    model_mismatch: float = 0.0
+    source: str = "<scenario>"
+
+
+class _Table:
+    """One TOML table being validated: every read names ``prefix + key`` and the file."""
+
+    def __init__(self, table: dict, prefix: str, source: str, allowed: tuple[str, ...]) -> None:
+        self.table, self.prefix, self.source = table, prefix, source
+        for key, value in table.items():
+            if key not in allowed:
+                raise ConfigError(f"unknown key {prefix}{key} = {value!r} "
+                                  f"(allowed: {', '.join(allowed)})", source)
+
+    def raw(self, key: str, required: bool) -> object:
+        value = self.table.get(key, _MISSING)
+        if value is _MISSING and required:
+            raise ConfigError(f"missing required key {self.prefix}{key}", self.source)
+        return value
+
+    def number(self, key: str, default: float | None = None, minimum: float | None = None,
+               strict: bool = False) -> float:
+        value = self.raw(key, default is None)
+        if value is _MISSING:
+            return float(default)
+        low = -math.inf if minimum is None else minimum
+        return check_number(self.prefix + key, value, self.source, minimum=low, strict=strict)
+
+    def text(self, key: str, default: str | None = None, choices: tuple[str, ...] = ()) -> str:
+        value = self.raw(key, default is None)
+        if value is _MISSING:
+            return default
+        if not isinstance(value, str):
+            raise ConfigError(f"{self.prefix}{key} = {value!r} must be a string, "
+                              f"not {type(value).__name__}", self.source)
+        if choices and value not in choices:
+            raise ConfigError(f"{self.prefix}{key} = {value!r} must be one of "
+                              f"{', '.join(map(repr, choices))}", self.source)
+        return value
+
+    def numbers(self, key: str, minimum: float | None = None) -> tuple[float, ...]:
+        value = self.raw(key, True)
+        if not isinstance(value, list) or not value:
+            raise ConfigError(f"{self.prefix}{key} = {value!r} must be a non-empty list of "
+                              f"numbers", self.source)
+        low = -math.inf if minimum is None else minimum
+        return tuple(check_number(f"{self.prefix}{key}[{i}]", item, self.source, minimum=low,
+                                  strict=False) for i, item in enumerate(value))
+
+    def fail(self, key: str, message: str) -> ConfigError:
+        return ConfigError(f"{self.prefix}{key} = {self.table.get(key)!r} {message}",
+                           self.source)
+
+
+def _sub_table(top: _Table, key: str, required: bool) -> dict | None:
+    value = top.raw(key, required)
+    if value is _MISSING:
+        return None
+    if not isinstance(value, dict):
+        raise ConfigError(f"{key} = {value!r} must be a table [{key}]", top.source)
+    return value
+
+
+def _excitation(table: dict, source: str) -> ExcitationSpec:
+    every_key = tuple(dict.fromkeys(k for req, opt in KIND_KEYS.values() for k in req + opt))
+    kind = _Table(table, "excitation.", source, ("kind",) + every_key)
+    kind_name = kind.text("kind", choices=EXCITATION_KINDS)
+    required, optional = KIND_KEYS[kind_name]
+    t = _Table(table, "excitation.", source, ("kind",) + required + optional)
+    if kind_name == "chirp":
+        return ExcitationSpec(kind="chirp", amplitude_n_m=t.number("amplitude"),
+                              start_frequency_hz=t.number("f0", minimum=0.0),
+                              end_frequency_hz=t.number("f1", minimum=0.0),
+                              sweep_duration_s=t.number("sweep_duration", minimum=0.0,
+                                                        strict=True))
+    if kind_name == "steps":
+        times, values = t.numbers("times", minimum=0.0), t.numbers("values")
+        if len(values) != len(times):
+            raise t.fail("values", f"must have as many entries as excitation.times ({len(times)})")
+        if any(b <= a for a, b in zip(times, times[1:])):
+            raise t.fail("times", "must be strictly increasing")
+        return ExcitationSpec(kind="steps", times_s=times, values_n_m=values)
+    amplitudes, frequencies = t.numbers("amplitudes"), t.numbers("frequencies", minimum=0.0)
+    phases = t.numbers("phases") if "phases" in table else (0.0,) * len(amplitudes)
+    for key, values in (("frequencies", frequencies), ("phases", phases)):
+        if len(values) != len(amplitudes):
+            raise t.fail(key, f"must have as many entries as excitation.amplitudes "
+                              f"({len(amplitudes)})")
+    return ExcitationSpec(kind="sines", amplitudes_n_m=amplitudes, frequencies_hz=frequencies,
+                          phases_rad=phases)
+
+
+def _noise(table: dict | None, source: str) -> SensorNoise:
+    if table is None:
+        return SensorNoise()
+    t = _Table(table, "noise.", source, _NOISE_KEYS)
+    sigma = [t.number(key, default=0.0, minimum=0.0) for key in _NOISE_KEYS]
+    return SensorNoise(*sigma)
+
+
+def _fault(table: object, index: int, source: str) -> FaultSpec:
+    prefix = f"fault[{index}]."
+    if not isinstance(table, dict):
+        raise ConfigError(f"fault[{index}] = {table!r} must be a table [[fault]]", source)
+    shape = _Table(table, prefix, source, _FAULT_COMMON_KEYS + tuple(
+        sorted({k for keys in SHAPE_KEYS.values() for k in keys}))).text("shape",
+                                                                         choices=FAULT_SHAPES)
+    t = _Table(table, prefix, source, _FAULT_COMMON_KEYS + SHAPE_KEYS[shape])
+    target = t.text("target", choices=FAULT_TARGETS)
+    start, end = t.number("start", minimum=0.0), t.number("end", minimum=0.0)
+    if start >= end:
+        raise t.fail("start", f"must be < {prefix}end = {end!r}")
+    extra = {}
+    if "amplitude" in SHAPE_KEYS[shape]:
+        extra["amplitude"] = t.number("amplitude")
+    if "period" in SHAPE_KEYS[shape]:
+        extra["period_s"] = t.number("period", minimum=0.0, strict=True)
+    if shape == "random":
+        extra.update(hold_s=t.number("hold", minimum=0.0, strict=True),
+                     low=t.number("low"), high=t.number("high"))
+        if extra["low"] > extra["high"]:
+            raise t.fail("low", f"must be <= {prefix}high = {extra['high']!r}")
+    return FaultSpec(target=target, shape=shape, start_s=start, end_s=end, **extra)
+
+
+def _check_positive_parameters(faults: tuple[FaultSpec, ...], mismatch: float,
+                               source: str) -> None:
+    """C_af + ΔC_af and R_s + ΔR_s must stay > 0 (true value = nominal (1 + s · mismatch))."""
+    for target in MULTIPLICATIVE_TARGETS:
+        floor = 1.0 + _MISMATCH_SIGN[_NOMINAL_FIELD[target]] * mismatch
+        for index, fault in enumerate(faults):
+            if fault.target == target:
+                floor += fault.minimum()
+                if floor <= 0.0:
+                    key = "low" if fault.shape == "random" else "amplitude"
+                    value = fault.low if fault.shape == "random" else fault.amplitude
+                    raise ConfigError(f"fault[{index}].{key} = {value!r} would make the true "
+                                      f"{target} non-positive (total fraction {floor - 1.0:.3g}"
+                                      f" of nominal must be > -1)", source)
+
+
+def parse_scenario(table: dict, source: str) -> Scenario:
+    """Validate a parsed scenario TOML ``table`` read from ``source`` (name used in messages)."""
+    top = _Table(table, "", source, _TOP_KEYS)
+    name = top.text("name")
+    if not name.strip():
+        raise top.fail("name", "must not be empty")
+    seed = top.raw("seed", False)
+    seed = 0 if seed is _MISSING else seed
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"seed = {seed!r} must be an integer >= 0", source)
+    mismatch = top.number("model_mismatch", default=0.0, minimum=-1.0, strict=True)
+    if mismatch >= 1.0:
+        raise top.fail("model_mismatch", "must be < 1")
+    fault_list = top.raw("fault", False)
+    fault_list = [] if fault_list is _MISSING else fault_list
+    if not isinstance(fault_list, list):
+        raise ConfigError(f"fault = {fault_list!r} must be an array of tables [[fault]]", source)
+    faults = tuple(_fault(item, i, source) for i, item in enumerate(fault_list))
+    _check_positive_parameters(faults, mismatch, source)
+    return Scenario(
+        name=name, description=top.text("description", default=""),
+        duration_s=top.number("duration", minimum=0.0, strict=True),
+        speed_m_per_s=top.number("speed", minimum=0.0, strict=True),
+        seed=seed, excitation=_excitation(_sub_table(top, "excitation", True), source),
+        noise=_noise(_sub_table(top, "noise", False), source), faults=faults,
+        model_mismatch=mismatch, source=source)
+
+
+def list_scenarios() -> tuple[str, ...]:
+    """Names of the shipped scenarios (``plant/scenarios/*.toml``), sorted."""
+    return tuple(sorted(path.stem for path in SCENARIO_DIR.glob("*.toml")))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a shipped scenario by name (e.g. ``"paper-fig8"``) or any scenario file by path.
+
+    A :class:`~pathlib.Path`, or a string containing a path separator or ending in ``.toml``,
+    is a path; any other string is a shipped name.
+
+    Raises
+    ------
+    ConfigError
+        Unknown name, unreadable file, invalid TOML or any schema violation (one line).
+    """
+    text = str(name_or_path)
+    if isinstance(name_or_path, Path) or "/" in text or "\\" in text or text.endswith(".toml"):
+        path = Path(name_or_path)
+    else:
+        path = SCENARIO_DIR / f"{text}.toml"
+        if not path.is_file():
+            raise ConfigError(f"unknown scenario {text!r} (shipped: "
+                              f"{', '.join(list_scenarios())})", display_path(SCENARIO_DIR))
+    source = display_path(path)
+    try:
+        with open(path, "rb") as stream:
+            table = tomllib.load(stream)
+    except OSError as error:
+        raise ConfigError(f"cannot read scenario file: {error.strerror}", source) from error
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError(f"not valid TOML: {error}".replace("\n", " "), source) from error
+    return parse_scenario(table, source)
