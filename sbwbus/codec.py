@@ -10,7 +10,8 @@ check that both agree.
 Conventions of every :class:`MessageCodec`:
 
 - values are *physical* (SI units of the DBC), in the fixed order of :attr:`MessageCodec.names`:
-  the DBC declaration order, without the E2E CRC and counter signals;
+  ascending start bit (the layout, not the order of lines in the file), without the E2E CRC
+  and counter signals;
 - decoded values are ``float`` for scaled signals and ``int`` for signals with factor 1 and
   offset 0 (states, flags, counters), as cantools returns them with ``decode_choices=False``;
 - encoding *saturates* every value to the DBC ``[min|max]`` and rounds to the nearest
@@ -133,7 +134,9 @@ class MessageCodec:
         self.e2e = e2e
         e2e_names = {e2e.crc_signal, e2e.counter_signal} if e2e else set()
         self.signals: tuple[SignalSpec, ...] = tuple(
-            _spec(signal) for signal in message.signals if signal.name not in e2e_names
+            _spec(signal)
+            for signal in sorted(message.signals, key=_start_bit)
+            if signal.name not in e2e_names
         )
         self.names: tuple[str, ...] = tuple(spec.name for spec in self.signals)
         self._index = {name: i for i, name in enumerate(self.names)}
@@ -290,6 +293,11 @@ def load_database(
         required message/signal missing; one line naming the file and what is wrong.
     """
     return Codec(load_dbc(path, require), os.fspath(path))
+
+
+def _start_bit(signal: Signal) -> int:
+    """Sort key: the little-endian start bit."""
+    return signal.start
 
 
 def _spec(signal: Signal) -> SignalSpec:
