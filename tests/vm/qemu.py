@@ -1,0 +1,161 @@
+"""Start and watch the QEMU process of the vcan test VM.
+
+One job: turn an image plus a run directory into a running ``qemu-system-x86_64``
+(TCG, no network, serial console to a file, agent channel on a Unix socket)
+and report whether it is still alive and what the console said last.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import shutil
+import signal
+import subprocess
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import VmBootError
+from .image import VmImage
+
+AGENT_PORT_NAME = "sbw.agent"
+ROOT_TAG = "host0"
+SHARE_TAG = "sbwshare"
+_PR_SET_PDEATHSIG = 1
+
+
+@dataclass(frozen=True)
+class QemuConfig:
+    """Machine parameters.
+
+    Attributes
+    ----------
+    binary : str
+        QEMU executable (``qemu-system-x86_64``).
+    memory_mb : int
+        Guest RAM.
+    cpus : int
+        Virtual CPUs (multi-threaded TCG uses one host thread per vCPU).
+    msize : int
+        9p message size in bytes.
+    """
+
+    binary: str = "qemu-system-x86_64"
+    memory_mb: int = 1024
+    cpus: int = 2
+    msize: int = 262144
+
+
+def _opt(path: Path) -> str:
+    """Escape a path for a QEMU option value (commas are doubled)."""
+    text = str(path)
+    if any(c.isspace() for c in text):
+        raise VmBootError(f"path {text!r} contains whitespace; the kernel command line "
+                          "and QEMU options cannot carry it (set TMPDIR to a plain path)")
+    return text.replace(",", ",,")
+
+
+def qemu_argv(image: VmImage, shared_dir: Path, socket_path: Path, console_path: Path,
+              config: QemuConfig) -> list[str]:
+    """Build the QEMU command line.
+
+    Parameters
+    ----------
+    image : VmImage
+        Kernel and initramfs.
+    shared_dir : Path
+        Host directory shared writable; the guest mounts it at the same path.
+    socket_path : Path
+        Unix socket QEMU listens on for the agent channel (waits for a client
+        before starting the guest).
+    console_path : Path
+        File receiving the guest serial console.
+    config : QemuConfig
+    """
+    append = (f"console=ttyS0 panic=-1 quiet sbw_share={shared_dir} "
+              f"sbw_msize={config.msize}")
+    return [
+        config.binary, "-accel", "tcg", "-cpu", "max",
+        "-smp", str(config.cpus), "-m", str(config.memory_mb),
+        "-nographic", "-no-reboot", "-nic", "none", "-monitor", "none",
+        "-serial", f"file:{_opt(console_path)}",
+        "-kernel", _opt(image.kernel), "-initrd", _opt(image.initramfs),
+        "-append", append,
+        "-virtfs", f"local,path=/,mount_tag={ROOT_TAG},security_model=none,"
+                   "readonly=on,multidevs=remap",
+        "-virtfs", f"local,path={_opt(shared_dir)},mount_tag={SHARE_TAG},"
+                   "security_model=none,multidevs=remap",
+        "-device", "virtio-serial-pci",
+        "-chardev", f"socket,id=agent,path={_opt(socket_path)},server=on,wait=on",
+        "-device", f"virtserialport,chardev=agent,name={AGENT_PORT_NAME}",
+    ]
+
+
+def _die_with_parent() -> None:
+    """preexec_fn: SIGKILL QEMU if the test process dies without cleaning up."""
+    libc = ctypes.CDLL(ctypes.util.find_library("c"), use_errno=True)
+    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+
+
+class QemuProcess:
+    """A started QEMU.
+
+    Parameters
+    ----------
+    argv : list of str
+        From :func:`qemu_argv`.
+    console_path : Path
+        The file given to ``-serial file:``.
+    log_path : Path
+        Receives QEMU's own stdout/stderr.
+    """
+
+    def __init__(self, argv: list[str], console_path: Path, log_path: Path) -> None:
+        if shutil.which(argv[0]) is None:
+            raise VmBootError(f"{argv[0]} not found; run tests/vm/install-system-deps.sh "
+                              "as root (Debian package qemu-system-x86)")
+        self.argv = argv
+        self.console_path = console_path
+        self.log_path = log_path
+        with open(log_path, "wb") as log:
+            self.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log,
+                                         stderr=subprocess.STDOUT, start_new_session=True,
+                                         preexec_fn=_die_with_parent)
+
+    def alive(self) -> bool:
+        """True while the QEMU process runs."""
+        return self.proc.poll() is None
+
+    @property
+    def returncode(self) -> int | None:
+        """QEMU's exit status, None while running."""
+        return self.proc.poll()
+
+    def console_tail(self, lines: int = 60) -> str:
+        """Last *lines* of the guest console plus QEMU's own messages."""
+        parts = []
+        for title, path in (("guest console", self.console_path),
+                            ("qemu output", self.log_path)):
+            try:
+                with open(path, "rb") as handle:
+                    tail = deque(handle, maxlen=lines)
+            except FileNotFoundError:
+                continue
+            text = b"".join(tail).decode("utf-8", errors="replace").rstrip()
+            if text:
+                parts.append(f"--- {title} ({path}), last {lines} lines ---\n{text}")
+        return "\n".join(parts) or "(no console output)"
+
+    def wait(self, timeout: float) -> int | None:
+        """Wait up to *timeout* seconds for QEMU to exit; its status or None."""
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def kill(self) -> int:
+        """SIGKILL QEMU and reap it."""
+        if self.alive():
+            self.proc.kill()
+        return self.proc.wait()
