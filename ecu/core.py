@@ -1,0 +1,145 @@
+"""One control period of the ECU, pure computation: ``EcuCore.step(inputs) -> outputs``.
+
+observer -> hypothesis bank -> debounced fault states and reconstructed magnitudes.  While an
+input is invalid (timeout, E2E error, out of range, NaN) the core *holds*: it neither integrates
+the observer nor updates the diagnosis, and restarts cleanly once the inputs are valid again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+
+import numpy as np
+
+from ecu.calibration import EcuCalibration
+from ecu.diagnosis import DiagnosisTuning, HypothesisBank
+from ecu.model import FAULT_NAMES, MULTIPLICATIVE_FAULTS, SbwModel
+from ecu.monitor import FaultMonitor, FaultState, Indication, MonitorTuning
+from ecu.observer import ObserverDesign, SlidingModeObserver
+from ecu.reconstruct import ReconstructionTuning
+
+
+class ObserverStatus(enum.IntEnum):
+    """Observer status reported on the bus (DBC value table)."""
+
+    INIT = 0
+    SLIDING = 1
+    HOLDING = 2
+    REACHING = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class EcuInputs:
+    """Decoded inputs of one period, SI units; ``valid`` is False when any is stale or bad."""
+
+    sideslip_rad: float
+    yaw_rate_rad_per_s: float
+    steering_angle_rad: float
+    steering_rate_rad_per_s: float
+    torque_command_n_m: float
+    speed_m_per_s: float
+    valid: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class EcuOutputs:
+    """Diagnostic result of one period.
+
+    ``states`` and ``magnitudes`` are keyed by :data:`~ecu.model.FAULT_NAMES`; magnitudes in SI
+    (rad/s, rad, N/rad, N m s/rad), zero for a fault that is not part of the current explanation.
+    """
+
+    states: dict[str, FaultState]
+    magnitudes: dict[str, float]
+    candidates: tuple[str, ...]
+    observer_status: ObserverStatus
+    estimated_state: tuple[float, float, float, float]
+    detected: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class CoreTuning:
+    """Everything of the core that is not physics."""
+
+    reconstruction: ReconstructionTuning = ReconstructionTuning()
+    diagnosis: DiagnosisTuning = DiagnosisTuning()
+    monitor: MonitorTuning = MonitorTuning()
+    min_excitation: float = 0.0
+    speed_redesign_m_per_s: float = 0.5
+
+
+class EcuCore:
+    """The FDI core at a fixed period; the period travels with the calibration."""
+
+    def __init__(self, calibration: EcuCalibration, tuning: CoreTuning = CoreTuning()) -> None:
+        self.calibration = calibration
+        self.tuning = tuning
+        self.period_s = calibration.observer.period_s
+        self.monitors = {name: FaultMonitor(self.period_s, tuning.monitor) for name in FAULT_NAMES}
+        self._design_for(calibration.vehicle.speed_m_per_s)
+
+    def _design_for(self, speed_m_per_s: float) -> None:
+        model = SbwModel.from_calibration(self.calibration, speed_m_per_s)
+        self.model = model
+        self.design = ObserverDesign.design(model, self.calibration.observer, self.calibration.source)
+        self.observer = SlidingModeObserver(self.design)
+        self.bank = HypothesisBank(self.design, self.tuning.reconstruction, self.tuning.diagnosis,
+                                   self.calibration.noise.as_tuple())
+        self.speed_m_per_s = speed_m_per_s
+        self._z: np.ndarray | None = None
+        self._detected = False
+        for monitor in self.monitors.values():
+            monitor.reset()
+
+    def step(self, inputs: EcuInputs) -> EcuOutputs:
+        """Run one period."""
+        y = np.array([inputs.sideslip_rad, inputs.yaw_rate_rad_per_s, inputs.steering_angle_rad,
+                      inputs.steering_rate_rad_per_s])
+        finite = bool(np.all(np.isfinite(y))) and math.isfinite(inputs.torque_command_n_m)
+        if not (inputs.valid and finite):
+            return self._hold()
+        speed = inputs.speed_m_per_s
+        if math.isfinite(speed) and speed > 1.0 and abs(speed - self.speed_m_per_s) > self.tuning.speed_redesign_m_per_s:
+            self._design_for(speed)
+        if self._z is None:
+            self._z = self.observer.initial_state(y)
+            self.bank.reset()
+        z = self._z
+        u = np.array([inputs.torque_command_n_m, self.model.friction_torque(z[3])])
+        z_next, out = self.observer.step(z, u, y)
+        diagnosis = self.bank.step(out.injection, z)
+        if diagnosis.detected and not self._detected:
+            self.bank.restart_least_squares()        # the old data is another regime
+        self._detected = diagnosis.detected
+        self._z = z_next
+        indications, magnitudes = self._indications(diagnosis)
+        states = {name: self.monitors[name].update(indications[name]) for name in FAULT_NAMES}
+        status = ObserverStatus.SLIDING if out.sliding else ObserverStatus.REACHING
+        return EcuOutputs(states, magnitudes, diagnosis.candidates, status,
+                          tuple(float(v) for v in z), diagnosis.detected)
+
+    def _indications(self, diagnosis) -> tuple[dict[str, Indication], dict[str, float]]:
+        indications = {name: Indication.NONE for name in FAULT_NAMES}
+        magnitudes = {name: 0.0 for name in FAULT_NAMES}
+        if diagnosis.isolated:
+            estimator = self.bank.estimators[self.bank.hypotheses.index(diagnosis.isolated)]
+            magnitudes.update(estimator.magnitudes())
+            for name in diagnosis.isolated:
+                indications[name] = Indication.ISOLATED
+                if name in MULTIPLICATIVE_FAULTS:
+                    excitation = estimator.excitation[MULTIPLICATIVE_FAULTS.index(name)]
+                    if excitation < self.tuning.min_excitation:
+                        indications[name] = Indication.UNEXCITED
+        for name in diagnosis.candidates:
+            indications[name] = Indication.AMBIGUOUS
+        return indications, magnitudes
+
+    def _hold(self) -> EcuOutputs:
+        """Inputs invalid: keep the last decisions, integrate nothing, restart when valid."""
+        self._z = None
+        self._detected = False
+        states = {name: monitor.state for name, monitor in self.monitors.items()}
+        return EcuOutputs(states, {name: 0.0 for name in FAULT_NAMES}, (), ObserverStatus.HOLDING,
+                          (0.0, 0.0, 0.0, 0.0), False)

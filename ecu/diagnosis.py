@@ -1,0 +1,187 @@
+"""Detection and isolation: a bank of fault-set hypotheses scored by their consistency residuals.
+
+Each hypothesis H (the empty set, each single fault, each well-posed pair at the current speed)
+runs a :class:`~ecu.reconstruct.HypothesisEstimator`.  Its normalised consistency score is
+
+    n_H[k] = (1 / |R_H|) sum_{i in R_H} (eps_H,i[k] / sigma_H,i)^2,    S_H = EWMA(n_H, window)
+
+where ``sigma_H,i`` is the fault-free noise floor of row i of that residual, measured at
+construction by a seeded noise-only run of the very same filters (so ``S_H ~ 1`` when H is
+true), and ``R_H`` the rows the hypothesis leaves as a check.
+
+* detection: ``S_empty > detection_threshold``;
+* isolation: among hypotheses with ``S_H < consistency_threshold`` the smallest set wins if
+  its score is clearly the best among sets of its size (ratio ``ambiguity_ratio``); otherwise,
+  or when no well-posed hypothesis explains the data, the pattern is *not isolable* and the
+  candidate set is reported.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+
+import numpy as np
+
+from ecu.isolability import fault_set_posedness
+from ecu.model import FAULT_NAMES, SbwModel
+from ecu.observer import ObserverDesign, SlidingModeObserver
+from ecu.reconstruct import HypothesisEstimator, ReconstructionTuning
+
+
+@dataclasses.dataclass(frozen=True)
+class DiagnosisTuning:
+    """Thresholds of the hypothesis test (dimensionless, in units of the noise floor)."""
+
+    score_window_s: float = 0.3
+    detection_threshold: float = 4.0
+    consistency_threshold: float = 2.5
+    ambiguity_ratio: float = 0.5
+    calibration_steps: int = 3000
+    calibration_seed: int = 20260101
+
+
+@dataclasses.dataclass(frozen=True)
+class Diagnosis:
+    """Outcome of one period.
+
+    Attributes
+    ----------
+    detected : bool
+        The fault-free hypothesis is rejected.
+    isolated : tuple of str or None
+        The isolated fault set, when there is exactly one convincing explanation.
+    candidates : tuple of str
+        Faults that may be present when the pattern is not isolable (empty otherwise).
+    scores : dict
+        ``S_H`` per hypothesis (for traces and tests).
+    """
+
+    detected: bool
+    isolated: tuple[str, ...] | None
+    candidates: tuple[str, ...]
+    scores: dict[tuple[str, ...], float]
+
+
+def hypothesis_bank(model: SbwModel) -> list[tuple[str, ...]]:
+    """The empty set, every single fault and every well-posed pair at the model's speed."""
+    bank: list[tuple[str, ...]] = [()]
+    bank += [(name,) for name in FAULT_NAMES]
+    for pair in itertools.combinations(FAULT_NAMES, 2):
+        if fault_set_posedness(model, pair).well_posed:
+            bank.append(pair)
+    return bank
+
+
+def ill_posed_pairs(model: SbwModel) -> list[tuple[str, ...]]:
+    """Pairs of faults that cannot be told apart at the model's speed (e.g. dC_af with f_delta)."""
+    return [pair for pair in itertools.combinations(FAULT_NAMES, 2)
+            if not fault_set_posedness(model, pair).well_posed]
+
+
+class HypothesisBank:
+    """Run every hypothesis estimator and decide, one period at a time."""
+
+    def __init__(self, design: ObserverDesign, reconstruction: ReconstructionTuning,
+                 tuning: DiagnosisTuning, noise_sigma: tuple[float, float, float, float]) -> None:
+        self.design = design
+        self.tuning = tuning
+        self.reconstruction = reconstruction
+        model = design.model
+        self.hypotheses = hypothesis_bank(model.continuous)
+        self.ill_posed = ill_posed_pairs(model.continuous)
+        self.estimators = [HypothesisEstimator(h, model, reconstruction) for h in self.hypotheses]
+        self._t_psi = model.period_s * model.psi
+        self._ewma = 1.0 - math.exp(-model.period_s / tuning.score_window_s)
+        self.row_sigma, self.weights = self._noise_floor(noise_sigma)
+        self.scores = np.ones(len(self.hypotheses))
+
+    def _noise_floor(self, noise_sigma: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """Measure each hypothesis' fault-free residual spread with seeded white sensor noise.
+
+        The observer and the estimators are linear inside the boundary layer, so their response
+        to noise alone is their noise floor; the run uses a zero input and zero true state.
+        """
+        sigma = np.maximum(np.asarray(noise_sigma, dtype=float), 1e-7)
+        rng = np.random.default_rng(self.tuning.calibration_seed)
+        observer = SlidingModeObserver(self.design)
+        model = self.design.model
+        probes = [HypothesisEstimator(h, model, self.reconstruction) for h in self.hypotheses]
+        z = np.zeros(4)
+        u = np.zeros(2)
+        weights = np.ones(4)
+        steps = self.tuning.calibration_steps
+        warmup = steps // 5
+        sums = np.zeros((len(probes), 4))
+        target_sums = np.zeros(4)
+        for k in range(steps):
+            y = sigma * rng.standard_normal(4)
+            z_next, out = observer.step(z, u, y)
+            r = self._t_psi @ out.injection
+            for probe in probes:
+                probe.step(r, z, weights)
+            if k >= warmup:
+                for index, probe in enumerate(probes):
+                    sums[index] += probe.residual ** 2
+                target_sums += probes[0]._target_lpf ** 2
+            z = z_next
+        row_sigma = np.sqrt(sums / (steps - warmup))
+        target_sigma = np.sqrt(target_sums / (steps - warmup))
+        return row_sigma, 1.0 / np.maximum(target_sigma, 1e-300) ** 2
+
+    def reset(self) -> None:
+        for estimator in self.estimators:
+            estimator.reset()
+        self.scores[:] = 1.0
+
+    def restart_least_squares(self) -> None:
+        for estimator in self.estimators:
+            estimator.restart_least_squares()
+
+    def step(self, injection: np.ndarray, z: np.ndarray) -> Diagnosis:
+        """Advance every hypothesis with the observer injection ``nu[k]`` and state ``z[k]``."""
+        r = self._t_psi @ injection
+        floor = self.row_sigma[0]
+        for index, estimator in enumerate(self.estimators):
+            estimator.step(r, z, self.weights)
+            sigma = self.row_sigma[index]
+            rows = sigma > 0.05 * floor                # rows H leaves as a check
+            normalised = float(np.mean((estimator.residual[rows] / sigma[rows]) ** 2))
+            self.scores[index] += self._ewma * (normalised - self.scores[index])
+        return self._decide()
+
+    def _decide(self) -> Diagnosis:
+        tuning = self.tuning
+        scores = {h: float(s) for h, s in zip(self.hypotheses, self.scores)}
+        detected = self.scores[0] > tuning.detection_threshold
+        if not detected:
+            return Diagnosis(False, None, (), scores)
+        for size in (1, 2):
+            sized = [(s, h) for h, s in scores.items() if len(h) == size]
+            sized.sort()
+            explaining = [(s, h) for s, h in sized if s < tuning.consistency_threshold]
+            if not explaining:
+                continue
+            best_score, best = explaining[0]
+            rivals = [(s, h) for s, h in sized[1:] if s * tuning.ambiguity_ratio < best_score and
+                      not set(h) <= set(best)]
+            if rivals and size == 1:
+                # two single faults explain about equally: the smallest pair holding both decides
+                continue
+            if rivals:
+                candidates = tuple(name for name in FAULT_NAMES if name in set(best).union(*(h for _, h in rivals)))
+                return Diagnosis(True, None, candidates, scores)
+            return Diagnosis(True, best, (), scores)
+        # nothing well posed explains the data: report what the best explanations involve
+        ranked = sorted((s, h) for h, s in scores.items() if h)
+        involved = set(ranked[0][1]).union(ranked[1][1])
+        for pair in self.ill_posed:
+            if set(pair) & involved:
+                involved |= set(pair)
+        return Diagnosis(True, None, tuple(name for name in FAULT_NAMES if name in involved), scores)
+
+    def magnitudes(self, faults: tuple[str, ...]) -> dict[str, float]:
+        """Reconstructed magnitudes of ``faults`` from the estimator of exactly that set."""
+        index = self.hypotheses.index(faults)
+        return self.estimators[index].magnitudes()

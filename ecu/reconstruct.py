@@ -1,0 +1,184 @@
+"""Fault reconstruction from the equivalent output injection, one estimator per fault hypothesis.
+
+The observer gives, every period, the discrete injection ``r[k] = T_s Psi nu[k]`` (exactly
+``z[k+1] - Phi z[k] - Gamma u[k]``).  For a hypothesised fault set H, in sliding (model.md):
+
+    r[k] = M_s f[k+1] - Phi M_s f[k] + Gamma_m diag(Q[k]) theta             (*)
+
+with ``f = [f_gamma, f_delta]`` the sensor faults and ``theta = [dC_af, dR_s]``.  This replaces
+the paper's eq. (22) (whose ``M* = [M_m, L M_s]`` is wrong: the ``L M_s`` term cancels).
+
+* Sensor faults are reconstructed on the row holding their own ``f'`` (row 2 for f_gamma, row 3
+  for f_delta) by the exact dynamic inversion of (*):
+  ``f_gamma[k+1] = Phi22 f_gamma[k] + Phi23 f_delta[k] + r2[k] - (Gamma_m diag(Q) theta)_2``
+  -- stable because ``|Phi22| < 1`` (the invariant zero of that row is ``A22 < 0``).
+  ``f_delta`` integrates row 3 and is pulled towards the static evidence of the other rows
+  with a slow leak, so that the steering-rate noise does not random-walk it away.
+* Multiplicative faults use exponentially weighted least squares on the remaining rows, after
+  low-pass filtering the injection *and* the regressors with the same filter (raw noisy
+  regressors bias dC_af), with the sensor-fault part of (*) removed first.  Their regressors
+  ``Q1, Q2`` are computed on the corrected state ``z - M_s f_hat``.
+* The consistency residual ``eps = LPF(r - r_hat(H))`` scores how well H explains the data.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ecu.model import FAULT_NAMES, DiscreteSbwModel
+
+GAMMA, DELTA, CORNERING, DAMPING = FAULT_NAMES
+
+
+@dataclasses.dataclass(frozen=True)
+class ReconstructionTuning:
+    """Time constants of the reconstruction [s].
+
+    Attributes
+    ----------
+    sensor_filter_s : float
+        Low-pass time constant of the reported sensor-fault magnitudes.
+    multiplicative_filter_s : float
+        Low-pass applied to injection and regressors before the least squares.
+    multiplicative_window_s : float
+        Time constant of the exponential forgetting of the least squares.
+    residual_filter_s : float
+        Low-pass of the consistency residual.
+    delta_leak_s : float
+        Time constant pulling the integrated steering-angle fault to its static evidence.
+    """
+
+    sensor_filter_s: float = 0.03
+    multiplicative_filter_s: float = 0.2
+    multiplicative_window_s: float = 2.0
+    residual_filter_s: float = 0.1
+    delta_leak_s: float = 3.0
+
+
+def _alpha(period_s: float, tau_s: float) -> float:
+    """First-order low-pass coefficient ``alpha = 1 - exp(-T_s / tau)``."""
+    return 1.0 - math.exp(-period_s / tau_s)
+
+
+class HypothesisEstimator:
+    """Reconstruct the faults of one hypothesis H and its consistency residual.
+
+    The estimator's state lives in this object; :meth:`step` advances it by one period.
+    """
+
+    def __init__(self, faults: tuple[str, ...], model: DiscreteSbwModel, tuning: ReconstructionTuning) -> None:
+        self.faults = faults
+        self.has_gamma = GAMMA in faults
+        self.has_delta = DELTA in faults
+        self.multiplicative = [i for i, name in enumerate((CORNERING, DAMPING)) if name in faults]
+        self._phi = model.phi
+        self._gamma_m = model.gamma_m
+        self._a_over_v = model.continuous.cg_to_front_axle_m / model.continuous.speed_m_per_s
+        period = model.period_s
+        self._a_sensor = _alpha(period, tuning.sensor_filter_s)
+        self._a_mult = _alpha(period, tuning.multiplicative_filter_s)
+        self._forget = math.exp(-period / tuning.multiplicative_window_s)
+        self._a_resid = _alpha(period, tuning.residual_filter_s)
+        self._a_leak = _alpha(period, tuning.delta_leak_s)
+        # rows of (*) used by the least squares: those without f' of a fault in H
+        self._c_rows = [0] if self.has_gamma else [0, 1]
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (start of a run, or a restart after an input outage)."""
+        self.f_gamma = 0.0
+        self.f_delta = 0.0
+        self.f_gamma_lpf = 0.0
+        self.f_delta_lpf = 0.0
+        self.theta = np.zeros(2)
+        self._target_lpf = np.zeros(4)
+        self._regressor_lpf = np.zeros((4, 2))
+        self._info = np.zeros((2, 2))
+        self._moment = np.zeros(2)
+        self.excitation = np.zeros(2)
+        self.residual = np.zeros(4)
+
+    def restart_least_squares(self) -> None:
+        """Drop the least-squares memory (a fault onset makes the old data a different regime)."""
+        self._info[:] = 0.0
+        self._moment[:] = 0.0
+
+    def step(self, r: np.ndarray, z: np.ndarray, weights: np.ndarray) -> None:
+        """Advance by one period with injection ``r[k]`` and observer state ``z[k]``.
+
+        ``weights`` are the inverse noise variances of the filtered rows.
+        """
+        phi = self._phi
+        g_old, h_old = self.f_gamma, self.f_delta
+        # corrected state x_hat = z - M_s f_hat and regressors Q1, Q2
+        beta, gamma, delta, rate = z[0], z[1] - g_old, z[2] - h_old, z[3]
+        q1 = delta - beta - self._a_over_v * gamma
+        q2 = rate
+        mult = self._gamma_m * np.array([q1, q2]) * self._mask()   # Gamma_m diag(Q) (columns in H)
+        mult_effect = mult @ self.theta
+        # sensor faults: dynamic inversion of rows 2 and 3 of (*)
+        if self.has_gamma:
+            g_new = phi[1, 1] * g_old + phi[1, 2] * h_old + r[1] - mult_effect[1]
+        else:
+            g_new = 0.0
+        if self.has_delta:
+            h_new = phi[2, 2] * h_old + phi[2, 1] * g_old + r[2] - mult_effect[2]
+        else:
+            h_new = 0.0
+        # predicted sensor part of (*): M_s f[k+1] - Phi M_s f[k]
+        sensor = -phi[:, 1] * g_old - phi[:, 2] * h_old
+        sensor[1] += g_new
+        sensor[2] += h_new
+        # multiplicative faults: filtered equation-error least squares on the free rows
+        target = r - sensor
+        self._target_lpf += self._a_mult * (target - self._target_lpf)
+        self._regressor_lpf += self._a_mult * (mult - self._regressor_lpf)
+        if self.multiplicative:
+            self._least_squares(weights)
+        # consistency residual of H
+        predicted = sensor + mult @ self.theta
+        self.residual += self._a_resid * (r - predicted - self.residual)
+        self.f_gamma, self.f_delta = g_new, h_new
+        self.f_gamma_lpf += self._a_sensor * (g_new - self.f_gamma_lpf)
+        self.f_delta_lpf += self._a_sensor * (h_new - self.f_delta_lpf)
+
+    def _least_squares(self, weights: np.ndarray) -> None:
+        """Block-triangular weighted least squares with exponential forgetting.
+
+        dC_af is estimated on the yaw and sideslip rows (1, 2), where it is strongest and the
+        friction uncertainty is absent; dR_s on the steering-rate row 4 after removing the
+        dC_af part.  Row 2 is left out when f_gamma is in H (its f' row carries f_gamma).
+        """
+        phi_lpf, target = self._regressor_lpf, self._target_lpf
+        forget = self._forget
+        if 0 in self.multiplicative:
+            rows = self._c_rows
+            w = weights[rows]
+            x = phi_lpf[rows, 0]
+            self._info[0, 0] = forget * self._info[0, 0] + float(w @ (x * x))
+            self._moment[0] = forget * self._moment[0] + float(w @ (x * target[rows]))
+            if self._info[0, 0] > 0.0:
+                self.theta[0] = self._moment[0] / self._info[0, 0]
+            self.excitation[0] = self._info[0, 0]
+        if 1 in self.multiplicative:
+            x = phi_lpf[3, 1]
+            y = target[3] - phi_lpf[3, 0] * self.theta[0]
+            self._info[1, 1] = forget * self._info[1, 1] + x * x
+            self._moment[1] = forget * self._moment[1] + x * y
+            if self._info[1, 1] > 0.0:
+                self.theta[1] = self._moment[1] / self._info[1, 1]
+            self.excitation[1] = self._info[1, 1]
+
+    def _mask(self) -> np.ndarray:
+        mask = np.zeros(2)
+        mask[self.multiplicative] = 1.0
+        return mask
+
+    def magnitudes(self) -> dict[str, float]:
+        """Reconstructed magnitudes of the faults in H, SI units."""
+        values = {GAMMA: self.f_gamma_lpf, DELTA: self.f_delta_lpf,
+                  CORNERING: float(self.theta[0]), DAMPING: float(self.theta[1])}
+        return {name: values[name] for name in self.faults}
