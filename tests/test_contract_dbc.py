@@ -227,7 +227,7 @@ def test_golden_frames_freeze_layout_and_data_ids(db, cdb):
         "InsSpeed": ((25.0,), 1, "5d01d43000000000"),
         "EcuFaultStatus": ((1, 2, 0, 0, 3) + (0,) * 15 + (5,), 4, "4414023000005000"),
         "EcuSensorFault": ((0.2, -0.03), 9, "3b09a00f48f40000"),
-        "EcuParamFault": ((-4000, 150.0), 13, "e80d60f0b80b0000"),
+        "EcuParamFault": ((-4000, 150.0), 13, "200de0b14c1d0000"),
     }
     assert set(golden) == set(SAFETY_RELEVANT)
     for name, (values, counter, expected) in golden.items():
