@@ -90,6 +90,7 @@ class EcuCore:
         self.speed_m_per_s = speed_m_per_s
         self._z: np.ndarray | None = None
         self._detected = False
+        self._held = {name: 0.0 for name in FAULT_NAMES}
         for monitor in self.monitors.values():
             monitor.reset()
 
@@ -115,14 +116,22 @@ class EcuCore:
         self._detected = diagnosis.detected
         self._z = z_next
         indications, magnitudes = self._indications(diagnosis)
+        indications = self._ambiguous_combinations(indications)
         states = {name: self.monitors[name].update(indications[name]) for name in FAULT_NAMES}
+        for name in FAULT_NAMES:
+            # a confirmed fault keeps its last reconstruction through a period without a verdict
+            if name in magnitudes and indications[name] is not Indication.NONE:
+                self._held[name] = magnitudes[name]
+            elif states[name] is FaultState.OK:
+                self._held[name] = 0.0
+        magnitudes = dict(self._held)
         status = ObserverStatus.SLIDING if out.sliding else ObserverStatus.REACHING
         return EcuOutputs(states, magnitudes, diagnosis.candidates, status,
                           tuple(float(v) for v in z), diagnosis.detected)
 
     def _indications(self, diagnosis) -> tuple[dict[str, Indication], dict[str, float]]:
         indications = {name: Indication.NONE for name in FAULT_NAMES}
-        magnitudes = {name: 0.0 for name in FAULT_NAMES}
+        magnitudes: dict[str, float] = {}
         if diagnosis.isolated:
             estimator = self.bank.estimators[self.bank.hypotheses.index(diagnosis.isolated)]
             magnitudes.update(estimator.magnitudes())
@@ -136,10 +145,21 @@ class EcuCore:
             indications[name] = Indication.AMBIGUOUS
         return indications, magnitudes
 
+    def _ambiguous_combinations(self, indications: dict[str, Indication]) -> dict[str, Indication]:
+        """Faults indicated together (now, or one still standing from before) that form an
+        ill-posed pair at this speed are reported not isolable, never as confident faults."""
+        standing = {name for name, monitor in self.monitors.items() if monitor.state is not FaultState.OK}
+        standing |= {name for name, ind in indications.items() if ind is not Indication.NONE}
+        for pair in self.bank.ill_posed:
+            if set(pair) <= standing and any(indications[name] is not Indication.NONE for name in pair):
+                for name in pair:
+                    indications[name] = Indication.AMBIGUOUS
+        return indications
+
     def _hold(self) -> EcuOutputs:
         """Inputs invalid: keep the last decisions, integrate nothing, restart when valid."""
         self._z = None
         self._detected = False
         states = {name: monitor.state for name, monitor in self.monitors.items()}
-        return EcuOutputs(states, {name: 0.0 for name in FAULT_NAMES}, (), ObserverStatus.HOLDING,
+        return EcuOutputs(states, dict(self._held), (), ObserverStatus.HOLDING,
                           (0.0, 0.0, 0.0, 0.0), False)

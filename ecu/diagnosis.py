@@ -30,14 +30,19 @@ from ecu.observer import ObserverDesign, SlidingModeObserver
 from ecu.reconstruct import HypothesisEstimator, ReconstructionTuning
 
 
+#: Well posed but too ill-conditioned under the reference noise to be reported as isolated.
+ILL_CONDITIONED = (("yaw_rate_sensor", "cornering_stiffness"),)
+
+
 @dataclasses.dataclass(frozen=True)
 class DiagnosisTuning:
     """Thresholds of the hypothesis test (dimensionless, in units of the noise floor)."""
 
-    score_window_s: float = 0.3
-    detection_threshold: float = 4.0
+    score_window_s: float = 0.2
+    detection_threshold: float = 3.0
     consistency_threshold: float = 2.5
     ambiguity_ratio: float = 0.5
+    relative_consistency: float = 0.25
     calibration_steps: int = 3000
     calibration_seed: int = 20260101
 
@@ -69,15 +74,16 @@ def hypothesis_bank(model: SbwModel) -> list[tuple[str, ...]]:
     bank: list[tuple[str, ...]] = [()]
     bank += [(name,) for name in FAULT_NAMES]
     for pair in itertools.combinations(FAULT_NAMES, 2):
-        if fault_set_posedness(model, pair).well_posed:
+        if fault_set_posedness(model, pair).well_posed and pair not in ILL_CONDITIONED:
             bank.append(pair)
     return bank
 
 
 def ill_posed_pairs(model: SbwModel) -> list[tuple[str, ...]]:
-    """Pairs of faults that cannot be told apart at the model's speed (e.g. dC_af with f_delta)."""
+    """Pairs that cannot be told apart at the model's speed (e.g. dC_af with f_delta), plus the
+    ill-conditioned ones (dC_af with f_gamma: separable only through the aligning-torque row)."""
     return [pair for pair in itertools.combinations(FAULT_NAMES, 2)
-            if not fault_set_posedness(model, pair).well_posed]
+            if not fault_set_posedness(model, pair).well_posed or pair in ILL_CONDITIONED]
 
 
 class HypothesisBank:
@@ -147,7 +153,10 @@ class HypothesisBank:
             estimator.step(r, z, self.weights)
             sigma = self.row_sigma[index]
             rows = sigma > 0.05 * floor                # rows H leaves as a check
-            normalised = float(np.mean((estimator.residual[rows] / sigma[rows]) ** 2))
+            if not rows.any():
+                normalised = math.inf                    # nothing left to check H against
+            else:
+                normalised = float(np.mean((estimator.residual[rows] / sigma[rows]) ** 2))
             self.scores[index] += self._ewma * (normalised - self.scores[index])
         return self._decide()
 
@@ -157,10 +166,11 @@ class HypothesisBank:
         detected = self.scores[0] > tuning.detection_threshold
         if not detected:
             return Diagnosis(False, None, (), scores)
+        bound = max(tuning.consistency_threshold, tuning.relative_consistency * float(self.scores[0]))
         for size in (1, 2):
             sized = [(s, h) for h, s in scores.items() if len(h) == size]
             sized.sort()
-            explaining = [(s, h) for s, h in sized if s < tuning.consistency_threshold]
+            explaining = [(s, h) for s, h in sized if s < bound]
             if not explaining:
                 continue
             best_score, best = explaining[0]

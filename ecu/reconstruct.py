@@ -54,8 +54,10 @@ class ReconstructionTuning:
     sensor_filter_s: float = 0.03
     multiplicative_filter_s: float = 0.2
     multiplicative_window_s: float = 2.0
-    residual_filter_s: float = 0.1
+    residual_filter_s: float = 0.3
     delta_leak_s: float = 3.0
+    prior_sigma_cornering_n_per_rad: float = 1000.0
+    prior_sigma_damping_n_m_s_per_rad: float = 150.0
 
 
 def _alpha(period_s: float, tau_s: float) -> float:
@@ -84,6 +86,9 @@ class HypothesisEstimator:
         self._a_resid = _alpha(period, tuning.residual_filter_s)
         self._a_leak = _alpha(period, tuning.delta_leak_s)
         # rows of (*) used by the least squares: those without f' of a fault in H
+        # ridge prior, in the units of the weighted normal equations (weights ~ 1/sigma_row^2)
+        self._prior_sigma = (tuning.prior_sigma_cornering_n_per_rad, tuning.prior_sigma_damping_n_m_s_per_rad)
+        self._prior = 1.0 / np.square(self._prior_sigma)
         self._c_rows = [0] if self.has_gamma else [0, 1]
         self.reset()
 
@@ -160,16 +165,15 @@ class HypothesisEstimator:
             x = phi_lpf[rows, 0]
             self._info[0, 0] = forget * self._info[0, 0] + float(w @ (x * x))
             self._moment[0] = forget * self._moment[0] + float(w @ (x * target[rows]))
-            if self._info[0, 0] > 0.0:
-                self.theta[0] = self._moment[0] / self._info[0, 0]
+            self.theta[0] = self._moment[0] / (self._info[0, 0] + self._prior[0])
             self.excitation[0] = self._info[0, 0]
         if 1 in self.multiplicative:
             x = phi_lpf[3, 1]
             y = target[3] - phi_lpf[3, 0] * self.theta[0]
-            self._info[1, 1] = forget * self._info[1, 1] + x * x
-            self._moment[1] = forget * self._moment[1] + x * y
-            if self._info[1, 1] > 0.0:
-                self.theta[1] = self._moment[1] / self._info[1, 1]
+            w4 = weights[3]
+            self._info[1, 1] = forget * self._info[1, 1] + w4 * x * x
+            self._moment[1] = forget * self._moment[1] + w4 * x * y
+            self.theta[1] = self._moment[1] / (self._info[1, 1] + self._prior[1])
             self.excitation[1] = self._info[1, 1]
 
     def _mask(self) -> np.ndarray:
