@@ -183,12 +183,12 @@ class HypothesisBank:
                 candidates = tuple(name for name in FAULT_NAMES if name in set(best).union(*(h for _, h in rivals)))
                 return Diagnosis(True, None, candidates, scores)
             return Diagnosis(True, best, (), scores)
-        # nothing well posed explains the data: report what the best explanations involve
+        # nothing well posed explains the data: report the close explanations as candidates
         ranked = sorted((s, h) for h, s in scores.items() if h)
-        involved = set(ranked[0][1]).union(ranked[1][1])
-        for pair in self.ill_posed:
-            if set(pair) & involved:
-                involved |= set(pair)
+        involved = set(ranked[0][1])
+        for s, h in ranked[1:]:
+            if s * tuning.ambiguity_ratio < ranked[0][0]:
+                involved |= set(h)
         return Diagnosis(True, None, tuple(name for name in FAULT_NAMES if name in involved), scores)
 
     def magnitudes(self, faults: tuple[str, ...]) -> dict[str, float]:
