@@ -1,0 +1,204 @@
+"""``sbw-sim``: run one scenario with the plant and the ECU, write trace, metrics and plots.
+
+Usage::
+
+    sbw-sim SCENARIO [--period S] [--out DIR] [--seed N] [--calibration FILE]
+                     [--no-bus | --bus] [--no-plots]
+
+SCENARIO is a shipped name (``plant/scenarios/<name>.toml``) or a path to a scenario file.
+Writes ``DIR/trace.csv``, ``DIR/metrics.json`` and, unless ``--no-plots``, ``DIR/states.png``
+and ``DIR/faults.png``; DIR defaults to ``out/<scenario>-<period ms>ms``.  Prints progress on
+stderr for long runs and one summary line on stdout.
+
+Exit status: 0 done, 2 bad scenario, calibration or flag (one line on stderr), 3 bus error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import inspect
+import math
+import shlex
+import sys
+from pathlib import Path
+from typing import Callable, TextIO
+
+from ecu.calibration import load_calibration
+from plant.scenario import load_scenario
+from sbwbus.errors import BusOpenError, ConfigError
+from sbwsim.lockstep import Trace, run_lockstep
+from sbwsim.plots import plot_faults, plot_states
+from sbwsim.traceio import write_metrics_json, write_trace_csv
+
+#: Runs of at least this many periods report progress on stderr.
+LONG_RUN_STEPS = 3000
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """Argument parser whose usage errors are one line on stderr (exit status 2)."""
+
+    def error(self, message: str) -> None:  # noqa: D102 - argparse hook
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+class StderrProgress:
+    """Percent-done reporter for the ``progress`` callback of the runners.
+
+    Parameters
+    ----------
+    label:
+        Text in front of the percentage.
+    stream:
+        Where to write; on a terminal the line is rewritten in place, elsewhere one line is
+        written per 10 %.
+    """
+
+    def __init__(self, label: str, stream: TextIO) -> None:
+        self.label, self.stream = label, stream
+        self.tty = stream.isatty()
+        self.last = -1
+
+    def __call__(self, fraction: float) -> None:
+        percent = int(100 * fraction)
+        step = percent if self.tty else percent - percent % 10
+        if step <= self.last:
+            return
+        self.last = step
+        end = "\r" if self.tty else "\n"
+        self.stream.write(f"{self.label} {step:3d}%{end}")
+        self.stream.flush()
+
+    def done(self) -> None:
+        """Report 100 %."""
+        self.last = -1
+        self(1.0)
+        if self.tty:
+            self.stream.write("\n")
+
+
+def _period(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value) or value <= 0.0:
+        raise argparse.ArgumentTypeError(f"--period = {text!r} must be a finite number > 0 s")
+    return value
+
+
+def _seed(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"--seed = {text!r} must be an integer >= 0")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the ``sbw-sim`` argument parser."""
+    parser = OneLineParser(prog="sbw-sim", description="Run one scenario with the plant and the ECU; write trace, metrics and plots.")
+    parser.add_argument("scenario", metavar="SCENARIO", help="shipped scenario name or path to a .toml file")
+    parser.add_argument("--period", type=_period, default=0.01, metavar="S",
+                        help="ECU period [s] (default 0.01)")
+    parser.add_argument("--out", type=Path, metavar="DIR",
+                        help="output directory (default out/<scenario>-<period ms>ms)")
+    parser.add_argument("--seed", type=_seed, metavar="N", help="noise seed (default: the scenario's)")
+    parser.add_argument("--calibration", type=Path, metavar="FILE", help="ECU calibration TOML")
+    bus = parser.add_mutually_exclusive_group()
+    bus.add_argument("--bus", dest="bus", action="store_true",
+                     help="run plant and ECU over a virtual CAN bus (writes DIR/bus.log)")
+    bus.add_argument("--no-bus", dest="bus", action="store_false",
+                     help="run the pure cores in lockstep without a bus (default)")
+    parser.add_argument("--no-plots", dest="plots", action="store_false", help="skip the PNG plots")
+    return parser
+
+
+def default_out_dir(scenario_name: str, period_s: float) -> Path:
+    """``out/<scenario>-<period ms>ms``, e.g. ``out/paper-fig8-10ms``."""
+    return Path("out") / f"{scenario_name}-{period_s * 1000:g}ms"
+
+
+def bus_runner() -> Callable[..., Trace]:
+    """Return ``sbwsim.buslockstep.run_bus_lockstep``, imported on demand.
+
+    Raises
+    ------
+    ConfigError
+        The bus runner is not available in this installation.
+    """
+    try:
+        module = importlib.import_module("sbwsim.buslockstep")
+    except ModuleNotFoundError as error:
+        if error.name != "sbwsim.buslockstep":
+            raise
+        raise ConfigError("the bus runner sbwsim.buslockstep is not available in this "
+                          "installation; run without --bus (or with --no-bus)", "<flag --bus>") from None
+    return module.run_bus_lockstep
+
+
+def run(args: argparse.Namespace, scenario, calibration, out_dir: Path,
+        progress: StderrProgress | None) -> Trace:
+    """Run ``scenario`` with the runner chosen by ``--bus`` / ``--no-bus``."""
+    if not args.bus:
+        return run_lockstep(scenario, args.period, calibration=calibration, progress=progress)
+    runner = bus_runner()
+    parameters = inspect.signature(runner).parameters
+    extra = {}
+    if calibration is not None:
+        if "calibration" not in parameters:
+            raise ConfigError("--calibration is not supported by the bus runner yet",
+                              "<flag --calibration>")
+        extra["calibration"] = calibration
+    if progress is not None and "progress" in parameters:
+        extra["progress"] = progress
+    return runner(scenario, args.period, out_dir, **extra)
+
+
+def summary_line(metrics: dict, out_dir: Path) -> str:
+    """One line: per fault detected/isolated/delays/rmse, then false alarms."""
+    parts = []
+    for fault in metrics["faults"]:
+        text = f"{fault['target']} [{fault['start']:g}-{fault['end']:g} s] "
+        text += (f"detected +{fault['detection_delay_s']:.3f} s" if fault["detected"] else "not detected")
+        if fault["isolated"]:
+            text += f", isolated +{fault['isolation_delay_s']:.3f} s, rmse {100 * fault['rmse_rel']:.1f} %"
+        else:
+            text += ", not isolated"
+        parts.append(text)
+    faults = "; ".join(parts) or "no fault injected"
+    return (f"{metrics['scenario']} @ {metrics['period_s'] * 1000:g} ms: {faults}; "
+            f"false alarms {metrics['false_alarms']} ({metrics['false_alarms_per_min']:.2f}/min); "
+            f"not isolable episodes {len(metrics['not_isolable'])} -> {out_dir}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``sbw-sim``; returns the exit status."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = build_parser().parse_args(argv)
+    try:
+        scenario = load_scenario(args.scenario)
+        if args.seed is not None:
+            scenario = dataclasses.replace(scenario, seed=args.seed)
+        calibration = load_calibration(args.calibration) if args.calibration is not None else None
+        out_dir = args.out if args.out is not None else default_out_dir(scenario.name, args.period)
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise ConfigError(f"--out = {str(out_dir)!r}: cannot create directory: "
+                              f"{error.strerror}", "<flag --out>") from None
+        steps = scenario.duration_s / args.period
+        progress = StderrProgress(f"sbw-sim: {scenario.name}", sys.stderr) if steps >= LONG_RUN_STEPS else None
+        trace = run(args, scenario, calibration, out_dir, progress)
+    except ConfigError as error:
+        print(f"sbw-sim: {error}", file=sys.stderr)
+        return 2
+    except BusOpenError as error:
+        print(f"sbw-sim: cannot open the bus: {error}", file=sys.stderr)
+        return 3
+    if progress is not None:
+        progress.done()
+    write_trace_csv(trace, out_dir / "trace.csv")
+    metrics = write_metrics_json(trace.metrics(), shlex.join(["sbw-sim", *argv]), out_dir / "metrics.json")
+    if args.plots:
+        plot_states(trace, out_dir / "states.png")
+        plot_faults(trace, out_dir / "faults.png")
+    print(summary_line(metrics, out_dir))
+    return 0
