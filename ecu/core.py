@@ -89,6 +89,7 @@ class EcuCore:
                                    self.calibration.noise.as_tuple())
         self.speed_m_per_s = speed_m_per_s
         self._z: np.ndarray | None = None
+        self._previous = None
         self._detected = False
         self._held = {name: 0.0 for name in FAULT_NAMES}
         for monitor in self.monitors.values():
@@ -110,7 +111,13 @@ class EcuCore:
         z = self._z
         u = np.array([inputs.torque_command_n_m, self.model.friction_torque(z[3])])
         z_next, out = self.observer.step(z, u, y)
-        diagnosis = self.bank.step(out.injection, z)
+        if self._previous is None:
+            diagnosis = self.bank.idle()
+        else:
+            previous_out, previous_z = self._previous
+            r = self.observer.equivalent_injection(previous_out, out.output_error)
+            diagnosis = self.bank.step(r, previous_z)
+        self._previous = (out, z)
         if diagnosis.detected and not self._detected:
             self.bank.restart_least_squares()        # the old data is another regime
         self._detected = diagnosis.detected
@@ -148,10 +155,10 @@ class EcuCore:
     def _ambiguous_combinations(self, indications: dict[str, Indication]) -> dict[str, Indication]:
         """Faults indicated together (now, or one still standing from before) that form an
         ill-posed pair at this speed are reported not isolable, never as confident faults."""
-        standing = {name for name, monitor in self.monitors.items() if monitor.state is not FaultState.OK}
-        standing |= {name for name, ind in indications.items() if ind is not Indication.NONE}
+        standing = {name for name, monitor in self.monitors.items() if monitor.state is FaultState.CONFIRMED}
+        standing |= {name for name, ind in indications.items() if ind is Indication.ISOLATED}
         for pair in self.bank.ill_posed:
-            if set(pair) <= standing and any(indications[name] is not Indication.NONE for name in pair):
+            if set(pair) <= standing and any(indications[name] is Indication.ISOLATED for name in pair):
                 for name in pair:
                     indications[name] = Indication.AMBIGUOUS
         return indications
@@ -159,6 +166,7 @@ class EcuCore:
     def _hold(self) -> EcuOutputs:
         """Inputs invalid: keep the last decisions, integrate nothing, restart when valid."""
         self._z = None
+        self._previous = None
         self._detected = False
         states = {name: monitor.state for name, monitor in self.monitors.items()}
         return EcuOutputs(states, dict(self._held), (), ObserverStatus.HOLDING,

@@ -98,7 +98,6 @@ class HypothesisBank:
         self.hypotheses = hypothesis_bank(model.continuous)
         self.ill_posed = ill_posed_pairs(model.continuous)
         self.estimators = [HypothesisEstimator(h, model, reconstruction) for h in self.hypotheses]
-        self._t_psi = model.period_s * model.psi
         self._ewma = 1.0 - math.exp(-model.period_s / tuning.score_window_s)
         self.row_sigma, self.weights = self._noise_floor(noise_sigma)
         self.scores = np.ones(len(self.hypotheses))
@@ -116,6 +115,7 @@ class HypothesisBank:
         probes = [HypothesisEstimator(h, model, self.reconstruction) for h in self.hypotheses]
         z = np.zeros(4)
         u = np.zeros(2)
+        previous = None
         weights = np.ones(4)
         steps = self.tuning.calibration_steps
         warmup = steps // 5
@@ -124,9 +124,11 @@ class HypothesisBank:
         for k in range(steps):
             y = sigma * rng.standard_normal(4)
             z_next, out = observer.step(z, u, y)
-            r = self._t_psi @ out.injection
-            for probe in probes:
-                probe.step(r, z, weights)
+            if previous is not None:
+                r = observer.equivalent_injection(previous[0], out.output_error)
+                for probe in probes:
+                    probe.step(r, previous[1], weights)
+            previous = (out, z)
             if k >= warmup:
                 for index, probe in enumerate(probes):
                     sums[index] += probe.residual ** 2
@@ -145,9 +147,9 @@ class HypothesisBank:
         for estimator in self.estimators:
             estimator.restart_least_squares()
 
-    def step(self, injection: np.ndarray, z: np.ndarray) -> Diagnosis:
-        """Advance every hypothesis with the observer injection ``nu[k]`` and state ``z[k]``."""
-        r = self._t_psi @ injection
+    def step(self, r: np.ndarray, z: np.ndarray) -> Diagnosis:
+        """Advance every hypothesis with the equivalent injection ``r`` and observer state ``z``
+        of the same period (see :meth:`SlidingModeObserver.equivalent_injection`)."""
         floor = self.row_sigma[0]
         for index, estimator in enumerate(self.estimators):
             estimator.step(r, z, self.weights)
@@ -159,6 +161,10 @@ class HypothesisBank:
                 normalised = float(np.mean((estimator.residual[rows] / sigma[rows]) ** 2))
             self.scores[index] += self._ewma * (normalised - self.scores[index])
         return self._decide()
+
+    def idle(self) -> Diagnosis:
+        """The first period after a (re)start: no equivalent injection yet."""
+        return Diagnosis(False, None, (), {h: float(s) for h, s in zip(self.hypotheses, self.scores)})
 
     def _decide(self) -> Diagnosis:
         tuning = self.tuning

@@ -140,6 +140,17 @@ class SlidingModeObserver:
         self._lambda_rho = design.injection_map * design.injection_gain
         self._delta = design.boundary_layer
 
+    def equivalent_injection(self, previous: ObserverOutput, error: np.ndarray) -> np.ndarray:
+        """Discrete equivalent injection of period k-1, once ``e[k]`` is known [state units].
+
+        ``r[k-1] = T_s Psi nu[k-1] + e[k] - Phi e[k-1]``.  Inside a boundary layer the observer
+        leaves part of the fault in the output error (``e`` does not reach 0: with a fast
+        steering mode, ``|Phi44|`` close to the per-period gain, the injection alone shows only
+        ~70 % of a damping fault at 10 ms).  The correction term is exactly that remainder, so
+        ``r`` is what the ideal sliding mode (``e = 0``) would inject: the reconstruction uses it.
+        """
+        return self._t_psi @ previous.injection + error - self._phi @ previous.output_error
+
     def initial_state(self, y: np.ndarray) -> np.ndarray:
         """Start on the measurement: ``z[0] = y[0]`` (C = I)."""
         return np.array(y, dtype=float)

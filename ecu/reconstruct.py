@@ -54,6 +54,7 @@ class ReconstructionTuning:
     sensor_filter_s: float = 0.03
     multiplicative_filter_s: float = 0.2
     multiplicative_window_s: float = 2.0
+    damping_window_s: float = 0.5
     residual_filter_s: float = 0.3
     delta_leak_s: float = 3.0
     prior_sigma_cornering_n_per_rad: float = 1000.0
@@ -83,6 +84,7 @@ class HypothesisEstimator:
         self._a_sensor = _alpha(period, tuning.sensor_filter_s)
         self._a_mult = _alpha(period, tuning.multiplicative_filter_s)
         self._forget = math.exp(-period / tuning.multiplicative_window_s)
+        self._forget_damping = math.exp(-period / tuning.damping_window_s)
         self._a_resid = _alpha(period, tuning.residual_filter_s)
         self._a_leak = _alpha(period, tuning.delta_leak_s)
         # rows of (*) used by the least squares: those without f' of a fault in H
@@ -171,6 +173,7 @@ class HypothesisEstimator:
             x = phi_lpf[3, 1]
             y = target[3] - phi_lpf[3, 0] * self.theta[0]
             w4 = weights[3]
+            forget = self._forget_damping
             self._info[1, 1] = forget * self._info[1, 1] + w4 * x * x
             self._moment[1] = forget * self._moment[1] + w4 * x * y
             self.theta[1] = self._moment[1] / (self._info[1, 1] + self._prior[1])
