@@ -134,7 +134,7 @@ class PlantApp:
     def _send(self, frame_id: int, data: bytes, t: float) -> None:
         """Send one frame without blocking; a refused frame is counted, not raised."""
         message = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False,
-                              timestamp=t)
+                              is_rx=False, timestamp=t)
         try:
             self.bus.send(message, timeout=0)
         except can.CanError:
