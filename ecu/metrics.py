@@ -42,13 +42,13 @@ def intervals_from_truth(time_s: np.ndarray, truth: dict[str, np.ndarray], merge
         indices = np.flatnonzero(active)
         if indices.size == 0:
             continue
+        period = float(np.median(np.diff(time_s))) if time_s.size > 1 else 0.0
         start = prev = time_s[indices[0]]
         for t in time_s[indices[1:]]:
             if t - prev > merge_gap_s:
-                intervals.append(FaultInterval(name, float(start), float(prev)))
+                intervals.append(FaultInterval(name, float(start), float(prev + period)))
                 start = t
             prev = t
-        period = float(np.median(np.diff(time_s))) if time_s.size > 1 else 0.0
         intervals.append(FaultInterval(name, float(start), float(prev + period)))
     return intervals
 
