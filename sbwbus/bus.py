@@ -142,3 +142,23 @@ def open_bus(config: Mapping[str, Any]) -> can.BusABC:
 
 def _one_line(error: BaseException) -> str:
     return " ".join(str(error).split()) or type(error).__name__
+
+
+class OneLineArgumentParser(argparse.ArgumentParser):
+    """``argparse`` whose errors raise :class:`ConfigError` (one line, CLI exit 2) instead of
+    printing the usage and exiting."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise ConfigError(_one_line(message), "command line")
+
+
+def positive_seconds(text: str) -> float:
+    """``argparse`` type: a finite number of seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text!r}") \
+            from None
+    if not (value > 0.0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
+    return value

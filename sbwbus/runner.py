@@ -19,10 +19,12 @@ The runner holds no state of its own beyond the schedule; the app's ``tick`` doe
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import signal
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 from sbwbus.clock import Clock
 from sbwbus.errors import ConfigError
@@ -143,3 +145,18 @@ class PeriodicRunner:
         stats.jitter_sum_s += jitter_s
         if jitter_s > stats.max_jitter_s:
             stats.max_jitter_s = jitter_s
+
+
+@contextlib.contextmanager
+def stop_on_signals(stop: threading.Event,
+                    signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)
+                    ) -> Iterator[threading.Event]:
+    """Within the block, SIGINT/SIGTERM set ``stop`` (a clean end); the old handlers return
+    after.  Must be entered in the main thread (Python delivers signals there only)."""
+    previous = {number: signal.signal(number, lambda _number, _frame: stop.set())
+                for number in signals}
+    try:
+        yield stop
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
