@@ -25,7 +25,8 @@ import sys
 from pathlib import Path
 from typing import Callable, TextIO
 
-from ecu.calibration import load_calibration
+from ecu.calibration import EcuCalibration, load_calibration
+from ecu.core import CoreTuning, EcuCore
 from plant.scenario import load_scenario
 from sbwbus.errors import BusOpenError, ConfigError
 from sbwsim.lockstep import Trace, run_lockstep
@@ -78,29 +79,60 @@ class StderrProgress:
             self.stream.write("\n")
 
 
-def _period(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value) or value <= 0.0:
-        raise argparse.ArgumentTypeError(f"--period = {text!r} must be a finite number > 0 s")
+def _integer(text: str, minimum: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = minimum - 1
+    if value < minimum:
+        raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= {minimum}")
     return value
 
 
-def _seed(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"--seed = {text!r} must be an integer >= 0")
+def period_value(text: str) -> float:
+    """argparse type: one period [s], finite and > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number of seconds > 0")
     return value
+
+
+def seed_value(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    return _integer(text, 0)
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    return _integer(text, 1)
+
+
+def period_list(text: str) -> tuple[float, ...]:
+    """argparse type: comma-separated periods [s], each finite and > 0."""
+    return tuple(period_value(item.strip()) for item in text.split(","))
+
+
+def name_list(text: str) -> tuple[str, ...]:
+    """argparse type: comma-separated non-empty names."""
+    values = tuple(item.strip() for item in text.split(",") if item.strip())
+    if not values:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a non-empty comma-separated list")
+    return values
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the ``sbw-sim`` argument parser."""
-    parser = OneLineParser(prog="sbw-sim", description="Run one scenario with the plant and the ECU; write trace, metrics and plots.")
+    parser = OneLineParser(prog="sbw-sim", description="Run one scenario with the plant and the ECU; "
+                                                       "write trace, metrics and plots.")
     parser.add_argument("scenario", metavar="SCENARIO", help="shipped scenario name or path to a .toml file")
-    parser.add_argument("--period", type=_period, default=0.01, metavar="S",
+    parser.add_argument("--period", type=period_value, default=0.01, metavar="S",
                         help="ECU period [s] (default 0.01)")
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="output directory (default out/<scenario>-<period ms>ms)")
-    parser.add_argument("--seed", type=_seed, metavar="N", help="noise seed (default: the scenario's)")
+    parser.add_argument("--seed", type=seed_value, metavar="N", help="noise seed (default: the scenario's)")
     parser.add_argument("--calibration", type=Path, metavar="FILE", help="ECU calibration TOML")
     bus = parser.add_mutually_exclusive_group()
     bus.add_argument("--bus", dest="bus", action="store_true",
@@ -109,6 +141,21 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run the pure cores in lockstep without a bus (default)")
     parser.add_argument("--no-plots", dest="plots", action="store_false", help="skip the PNG plots")
     return parser
+
+
+def check_period(period_s: float, calibration: EcuCalibration | None = None, flag: str = "--period") -> None:
+    """Build the ECU core for ``period_s`` once, so that a period it rejects names the ``flag``.
+
+    Raises
+    ------
+    ConfigError
+        The observer cannot be designed for this period with this calibration.
+    """
+    try:
+        EcuCore((calibration or load_calibration()).with_period(period_s), CoreTuning())
+    except ConfigError as error:
+        raise ConfigError(f"{flag} = {period_s!r} s is rejected by the ECU: {error}",
+                          f"<flag {flag}>") from None
 
 
 def default_out_dir(scenario_name: str, period_s: float) -> Path:
@@ -178,6 +225,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.seed is not None:
             scenario = dataclasses.replace(scenario, seed=args.seed)
         calibration = load_calibration(args.calibration) if args.calibration is not None else None
+        check_period(args.period, calibration)
         out_dir = args.out if args.out is not None else default_out_dir(scenario.name, args.period)
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
