@@ -49,7 +49,7 @@ def _reference_torque(t):
 def _simulate(model, design, steps, x0, z0, sensor_fault=np.zeros(4)):
     """Nominal linear plant (own ZOH, no friction) in lockstep with the observer.
 
-    Returns the arrays x[k], z[k], y[k], e[k], nu[k] and the ObserverOutput list."""
+    Returns the arrays x[k], z[k], y[k] and the list of ObserverOutput of each period."""
     period = design.period_s
     phi_p, gamma_p = _zoh(model.a_matrix, model.b_matrix, period)
     observer = SlidingModeObserver(design)
