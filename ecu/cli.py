@@ -31,7 +31,7 @@ from ecu.calibration import EcuCalibration, load_calibration
 from ecu.core import EcuCore
 from ecu.frames import OUTPUT_MESSAGES
 from ecu.inputs import ECU_NODE, REQUIRED_SIGNALS, RxConfig
-from ecu.replay import replay
+from ecu.replay import check_log, replay
 from sbwbus.bus import (OneLineArgumentParser, bus_config_from_namespace, describe_bus_config,
                         open_bus, positive_seconds, resolve_bus_config)
 from sbwbus.busload import bus_load, check_bus_load, frame_rates
@@ -142,6 +142,7 @@ def _replay(args: list[str]) -> int:
     namespace = _parse(parser, args)
     if isinstance(namespace, int):
         return namespace
+    check_log(namespace.log)
     codec, calibration, app_config = _setup(namespace)
     _say(f"replay {namespace.log} -> {namespace.out} dbc={codec.source} "
          f"calibration={calibration.source} period={calibration.observer.period_s} s")

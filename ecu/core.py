@@ -85,6 +85,7 @@ class EcuCore:
         self.model = model
         self.design = ObserverDesign.design(model, self.calibration.observer, self.calibration.source)
         self.observer = SlidingModeObserver(self.design)
+        self._gamma_torque = self.design.model.gamma[:, 0].copy()
         self.bank = HypothesisBank(self.design, self.tuning.reconstruction, self.tuning.diagnosis,
                                    self.calibration.noise.as_tuple())
         self.speed_m_per_s = speed_m_per_s
@@ -114,12 +115,14 @@ class EcuCore:
         if self._previous is None:
             diagnosis = self.bank.idle()
         else:
-            previous_out, previous_z = self._previous
+            previous_out, previous_z, previous_u = self._previous
             r = self.observer.equivalent_injection(previous_out, out.output_error)
+            # the torque is sampled, not held: over the period it moves from u[k-1] to u[k]
+            r -= self._gamma_torque * (0.5 * (u[0] - previous_u[0]))
             diagnosis = self.bank.step(r, previous_z)
-        self._previous = (out, z)
+        self._previous = (out, z, u)
         if diagnosis.detected and not self._detected:
-            self.bank.restart_least_squares()        # the old data is another regime
+            pass  # self.bank.restart_least_squares()
         self._detected = diagnosis.detected
         self._z = z_next
         indications, magnitudes = self._indications(diagnosis)

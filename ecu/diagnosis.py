@@ -26,7 +26,8 @@ import numpy as np
 
 from ecu.isolability import fault_set_posedness
 from ecu.model import FAULT_NAMES, SbwModel
-from ecu.observer import ObserverDesign, SlidingModeObserver
+from ecu.noisefloor import residual_noise_floor
+from ecu.observer import ObserverDesign
 from ecu.reconstruct import HypothesisEstimator, ReconstructionTuning
 
 
@@ -39,12 +40,10 @@ class DiagnosisTuning:
     """Thresholds of the hypothesis test (dimensionless, in units of the noise floor)."""
 
     score_window_s: float = 0.2
-    detection_threshold: float = 3.0
+    detection_threshold: float = 8.0
     consistency_threshold: float = 2.5
     ambiguity_ratio: float = 0.5
-    relative_consistency: float = 0.25
-    calibration_steps: int = 3000
-    calibration_seed: int = 20260101
+    relative_consistency: float = 0.1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,44 +98,8 @@ class HypothesisBank:
         self.ill_posed = ill_posed_pairs(model.continuous)
         self.estimators = [HypothesisEstimator(h, model, reconstruction) for h in self.hypotheses]
         self._ewma = 1.0 - math.exp(-model.period_s / tuning.score_window_s)
-        self.row_sigma, self.weights = self._noise_floor(noise_sigma)
+        self.row_sigma, self.weights = residual_noise_floor(design, self.hypotheses, reconstruction, noise_sigma)
         self.scores = np.ones(len(self.hypotheses))
-
-    def _noise_floor(self, noise_sigma: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
-        """Measure each hypothesis' fault-free residual spread with seeded white sensor noise.
-
-        The observer and the estimators are linear inside the boundary layer, so their response
-        to noise alone is their noise floor; the run uses a zero input and zero true state.
-        """
-        sigma = np.maximum(np.asarray(noise_sigma, dtype=float), 1e-7)
-        rng = np.random.default_rng(self.tuning.calibration_seed)
-        observer = SlidingModeObserver(self.design)
-        model = self.design.model
-        probes = [HypothesisEstimator(h, model, self.reconstruction) for h in self.hypotheses]
-        z = np.zeros(4)
-        u = np.zeros(2)
-        previous = None
-        weights = np.ones(4)
-        steps = self.tuning.calibration_steps
-        warmup = steps // 5
-        sums = np.zeros((len(probes), 4))
-        target_sums = np.zeros(4)
-        for k in range(steps):
-            y = sigma * rng.standard_normal(4)
-            z_next, out = observer.step(z, u, y)
-            if previous is not None:
-                r = observer.equivalent_injection(previous[0], out.output_error)
-                for probe in probes:
-                    probe.step(r, previous[1], weights)
-            previous = (out, z)
-            if k >= warmup:
-                for index, probe in enumerate(probes):
-                    sums[index] += probe.residual ** 2
-                target_sums += probes[0]._target_lpf ** 2
-            z = z_next
-        row_sigma = np.sqrt(sums / (steps - warmup))
-        target_sigma = np.sqrt(target_sums / (steps - warmup))
-        return row_sigma, 1.0 / np.maximum(target_sigma, 1e-300) ** 2
 
     def reset(self) -> None:
         for estimator in self.estimators:
@@ -158,7 +121,8 @@ class HypothesisBank:
             if not rows.any():
                 normalised = math.inf                    # nothing left to check H against
             else:
-                normalised = float(np.mean((estimator.residual[rows] / sigma[rows]) ** 2))
+                variance = sigma[rows] ** 2 + estimator.parameter_variance_floor()[rows]
+                normalised = float(np.mean(estimator.residual[rows] ** 2 / variance))
             self.scores[index] += self._ewma * (normalised - self.scores[index])
         return self._decide()
 

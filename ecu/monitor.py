@@ -41,7 +41,7 @@ class Indication(enum.Enum):
 class MonitorTuning:
     """Debounce times [s]."""
 
-    confirm_s: float = 0.2
+    confirm_s: float = 0.5
     clear_s: float = 0.5
 
 

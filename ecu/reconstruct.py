@@ -53,9 +53,11 @@ class ReconstructionTuning:
 
     sensor_filter_s: float = 0.03
     multiplicative_filter_s: float = 0.2
-    multiplicative_window_s: float = 2.0
+    multiplicative_window_s: float = 0.5
     damping_window_s: float = 0.5
     residual_filter_s: float = 0.3
+    whitening: bool = True
+    row3_filter_s: float = 1.0
     delta_leak_s: float = 3.0
     prior_sigma_cornering_n_per_rad: float = 1000.0
     prior_sigma_damping_n_m_s_per_rad: float = 150.0
@@ -82,9 +84,11 @@ class HypothesisEstimator:
         self._a_over_v = model.continuous.cg_to_front_axle_m / model.continuous.speed_m_per_s
         period = model.period_s
         self._a_sensor = _alpha(period, tuning.sensor_filter_s)
-        self._a_mult = _alpha(period, tuning.multiplicative_filter_s)
+        self._a_mult = self._whitening(model, tuning.row3_filter_s) if tuning.whitening \
+            else np.full(4, _alpha(period, tuning.multiplicative_filter_s))
         self._forget = math.exp(-period / tuning.multiplicative_window_s)
         self._forget_damping = math.exp(-period / tuning.damping_window_s)
+        self._a_white = self._whitening(model, tuning.row3_filter_s) if tuning.whitening else np.ones(4)
         self._a_resid = _alpha(period, tuning.residual_filter_s)
         self._a_leak = _alpha(period, tuning.delta_leak_s)
         # rows of (*) used by the least squares: those without f' of a fault in H
@@ -93,6 +97,19 @@ class HypothesisEstimator:
         self._prior = 1.0 / np.square(self._prior_sigma)
         self._c_rows = [0] if self.has_gamma else [0, 1]
         self.reset()
+
+    @staticmethod
+    def _whitening(model: DiscreteSbwModel, row3_filter_s: float) -> np.ndarray:
+        """Per-row filter coefficients ``alpha_i = 1 - Phi_ii``.
+
+        The injection of row i carries the sensor noise as ``n[k+1] - Phi_ii n[k]``; the
+        first-order filter with pole ``Phi_ii`` whitens it again, which turns the equation
+        error into the output (simulation) error -- the efficient regression for white sensor
+        noise.  Row 3 has ``Phi_33 = 1`` (a pure integrator): it gets a leak of ``row3_filter_s``.
+        """
+        alpha = 1.0 - np.diag(model.phi).copy()
+        alpha[2] = _alpha(model.period_s, row3_filter_s)
+        return np.clip(alpha, 1e-6, 1.0)
 
     def reset(self) -> None:
         """Forget everything (start of a run, or a restart after an input outage)."""
@@ -107,6 +124,8 @@ class HypothesisEstimator:
         self._moment = np.zeros(2)
         self.excitation = np.zeros(2)
         self.residual = np.zeros(4)
+        self._residual_white = np.zeros(4)
+        self._regressor_resid = np.zeros((4, 2))
 
     def restart_least_squares(self) -> None:
         """Drop the least-squares memory (a fault onset makes the old data a different regime)."""
@@ -142,12 +161,13 @@ class HypothesisEstimator:
         # multiplicative faults: filtered equation-error least squares on the free rows
         target = r - sensor
         self._target_lpf += self._a_mult * (target - self._target_lpf)
-        self._regressor_lpf += self._a_mult * (mult - self._regressor_lpf)
+        self._regressor_lpf += self._a_mult[:, None] * (mult - self._regressor_lpf)
         if self.multiplicative:
             self._least_squares(weights)
-        # consistency residual of H
-        predicted = sensor + mult @ self.theta
-        self.residual += self._a_resid * (r - predicted - self.residual)
+        # consistency residual of H, in the whitened domain of the fit, with the current theta
+        self._residual_white = self._target_lpf - self._regressor_lpf @ self.theta
+        self.residual += self._a_resid * (self._residual_white - self.residual)
+        self._regressor_resid += self._a_resid * (self._regressor_lpf - self._regressor_resid)
         self.f_gamma, self.f_delta = g_new, h_new
         self.f_gamma_lpf += self._a_sensor * (g_new - self.f_gamma_lpf)
         self.f_delta_lpf += self._a_sensor * (h_new - self.f_delta_lpf)
@@ -183,6 +203,22 @@ class HypothesisEstimator:
         mask = np.zeros(2)
         mask[self.multiplicative] = 1.0
         return mask
+
+    def parameter_variance_floor(self) -> np.ndarray:
+        """Per row, the residual variance that the uncertainty of theta adds to the noise floor:
+        ``sum_p x_res[i, p]^2 var(theta_p)`` with ``var(theta_p) = 1 / (info_pp + prior_p)``
+        (weights are inverse noise variances).  A hypothesis with estimated parameters is scored
+        against noise *plus* this, the complexity penalty of the likelihood-ratio test."""
+        if not self.multiplicative:
+            return np.zeros(4)
+        variance = 1.0 / (np.diag(self._info) + self._prior)
+        variance = variance * self._mask()
+        return (self._regressor_resid ** 2) @ variance
+
+    @property
+    def target_filtered(self) -> np.ndarray:
+        """The whitened (filtered) injection target of the least squares, per row."""
+        return self._target_lpf
 
     def magnitudes(self) -> dict[str, float]:
         """Reconstructed magnitudes of the faults in H, SI units."""

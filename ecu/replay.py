@@ -96,9 +96,7 @@ def replay(log: str | os.PathLike[str], out_dir: str | os.PathLike[str], codec: 
     ConfigError
         The log is missing, of an unknown format or unreadable.
     """
-    source = os.fspath(log)
-    if not os.path.isfile(source):
-        raise ConfigError("log file not found", source)
+    source = check_log(log)
     period = calibration.observer.period_s
     own_ids = {message.frame_id for message in codec.sent_by(ECU_NODE)}
     truth_codec = codec[TRUTH_MESSAGE] if TRUTH_MESSAGE in codec else None
@@ -149,6 +147,24 @@ def replay(log: str | os.PathLike[str], out_dir: str | os.PathLike[str], codec: 
         metrics_path.write_text(json.dumps(metrics, indent=2, sort_keys=True,
                                            default=_json_default) + "\n")
     return ReplayResult(next_k, frames, out / ECU_LOG, metrics_path, metrics)
+
+
+def check_log(log: str | os.PathLike[str]) -> str:
+    """Return ``log`` as a string once it is a file python-can has a reader for.
+
+    Raises
+    ------
+    ConfigError
+        Missing file or unknown log format.
+    """
+    source = os.fspath(log)
+    if not os.path.isfile(source):
+        raise ConfigError("log file not found", source)
+    try:
+        can.LogReader(source).stop()
+    except (ValueError, OSError) as error:
+        raise ConfigError(f"cannot read log: {' '.join(str(error).split())}", source) from None
+    return source
 
 
 def _read(source: str) -> Iterator[can.Message]:
