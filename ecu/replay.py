@@ -27,6 +27,7 @@ import dataclasses
 import json
 import math
 import os
+import struct
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -50,6 +51,9 @@ ECU_LOG = "ecu.log"
 METRICS = "metrics.json"
 LOG_CHANNEL = "vcan0"
 _BOUNDARY_EPS = 1e-6          # of a period: a frame this close after a boundary belongs to it
+#: What python-can's readers raise for a file they cannot read.
+_READER_ERRORS = (ValueError, OSError, IndexError, struct.error, NotImplementedError,
+                  ImportError, can.io.blf.BLFParseError)
 
 
 class ReplayBus(can.BusABC):
@@ -162,7 +166,7 @@ def check_log(log: str | os.PathLike[str]) -> str:
         raise ConfigError("log file not found", source)
     try:
         can.LogReader(source).stop()
-    except (ValueError, OSError) as error:
+    except _READER_ERRORS as error:
         raise ConfigError(f"cannot read log: {' '.join(str(error).split())}", source) from None
     return source
 
@@ -171,7 +175,7 @@ def _read(source: str) -> Iterator[can.Message]:
     """Messages of the log; a reader failure becomes a ConfigError naming the file."""
     try:
         reader = can.LogReader(source)
-    except (ValueError, OSError) as error:
+    except _READER_ERRORS as error:
         raise ConfigError(f"cannot read log: {' '.join(str(error).split())}", source) from None
     with reader:
         iterator = iter(reader)
@@ -180,7 +184,7 @@ def _read(source: str) -> Iterator[can.Message]:
                 message = next(iterator)
             except StopIteration:
                 return
-            except (ValueError, OSError, IndexError) as error:
+            except _READER_ERRORS as error:
                 raise ConfigError(f"cannot read log: {' '.join(str(error).split())}",
                                   source) from None
             yield message
