@@ -103,10 +103,10 @@ def _run(args: list[str], clock: Clock) -> int:
         return namespace
     codec, calibration, app_config = _setup(namespace)
     period = calibration.observer.period_s
-    core = EcuCore(calibration)
     bus_config, origin = resolve_bus_config(bus_config_from_namespace(namespace))
     load = bus_load(codec, frame_rates(codec, ECU_NODE, period), bus_config.get("bitrate"))
     warning = check_bus_load(load)
+    core = EcuCore(calibration)
     _say(f"dbc={codec.source} calibration={calibration.source} period={period} s "
          f"timeout={app_config.rx.timeout_cycles} cycles")
     _say(f"bus {describe_bus_config(bus_config, origin)}")
