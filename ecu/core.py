@@ -68,6 +68,7 @@ class CoreTuning:
     monitor: MonitorTuning = MonitorTuning()
     min_excitation: float = 0.0
     speed_redesign_m_per_s: float = 0.5
+    settle_s: float = 3.0
 
 
 class EcuCore:
@@ -77,6 +78,8 @@ class EcuCore:
         self.calibration = calibration
         self.tuning = tuning
         self.period_s = calibration.observer.period_s
+        self._settle_steps = max(1, round(tuning.settle_s / self.period_s))
+        self._settling = self._settle_steps
         self.monitors = {name: FaultMonitor(self.period_s, tuning.monitor) for name in FAULT_NAMES}
         self._design_for(calibration.vehicle.speed_m_per_s)
 
@@ -91,7 +94,6 @@ class EcuCore:
         self.speed_m_per_s = speed_m_per_s
         self._z: np.ndarray | None = None
         self._previous = None
-        self._detected = False
         self._held = {name: 0.0 for name in FAULT_NAMES}
         for monitor in self.monitors.values():
             monitor.reset()
@@ -109,6 +111,7 @@ class EcuCore:
         if self._z is None:
             self._z = self.observer.initial_state(y)
             self.bank.reset()
+            self._settling = self._settle_steps
         z = self._z
         u = np.array([inputs.torque_command_n_m, self.model.friction_torque(z[3])])
         z_next, out = self.observer.step(z, u, y)
@@ -120,10 +123,10 @@ class EcuCore:
             # the torque is sampled, not held: over the period it moves from u[k-1] to u[k]
             r -= self._gamma_torque * (0.5 * (u[0] - previous_u[0]))
             diagnosis = self.bank.step(r, previous_z)
+            if self._settling > 0:              # filters still settling: no verdict yet
+                self._settling -= 1
+                diagnosis = self.bank.idle()
         self._previous = (out, z, u)
-        if diagnosis.detected and not self._detected:
-            pass  # self.bank.restart_least_squares()
-        self._detected = diagnosis.detected
         self._z = z_next
         indications, magnitudes = self._indications(diagnosis)
         indications = self._ambiguous_combinations(indications)
@@ -135,7 +138,10 @@ class EcuCore:
             elif states[name] is FaultState.OK:
                 self._held[name] = 0.0
         magnitudes = dict(self._held)
-        status = ObserverStatus.SLIDING if out.sliding else ObserverStatus.REACHING
+        if self._settling > 0:
+            status = ObserverStatus.INIT
+        else:
+            status = ObserverStatus.SLIDING if out.sliding else ObserverStatus.REACHING
         return EcuOutputs(states, magnitudes, diagnosis.candidates, status,
                           tuple(float(v) for v in z), diagnosis.detected)
 
@@ -170,7 +176,6 @@ class EcuCore:
         """Inputs invalid: keep the last decisions, integrate nothing, restart when valid."""
         self._z = None
         self._previous = None
-        self._detected = False
         states = {name: monitor.state for name, monitor in self.monitors.items()}
         return EcuOutputs(states, dict(self._held), (), ObserverStatus.HOLDING,
                           (0.0, 0.0, 0.0, 0.0), False)
