@@ -21,6 +21,8 @@ Operations (handled one at a time, in order):
 ``signal`` (``handle``, ``signal``, ``group``), ``poll`` (``handle``),
 ``wait`` (``handle``, ``timeout``)
     Act on a spawned process; exit statuses are Popen's (``-15`` = SIGTERM).
+``read`` (``path``, ``max_bytes``)
+    Content of a guest file (e.g. under ``/proc``) without starting a process.
 ``kill_all``
     SIGKILL every spawned process group still running.
 ``shutdown``
@@ -197,6 +199,11 @@ class Agent:
     def op_wait(self, req: dict) -> dict:
         return {"returncode": wait_pid(self._proc(req), float(req.get("timeout", 30.0)))}
 
+    def op_read(self, req: dict) -> dict:
+        with open(req["path"], "rb") as handle:
+            data = handle.read(int(req.get("max_bytes", MAX_OUTPUT)))
+        return {"text": data.decode("utf-8", errors="replace")}
+
     def op_kill_all(self, req: dict) -> dict:
         killed = []
         for handle_id, proc in self.procs.items():
@@ -220,7 +227,7 @@ class Agent:
             return {"id": req.get("id"), "ok": False, "error": f"unknown op {req.get('op')!r}"}
         try:
             result = method(req)
-        except (OSError, ValueError, RuntimeError, subprocess.SubprocessError) as exc:
+        except (OSError, ValueError, KeyError, RuntimeError, subprocess.SubprocessError) as exc:
             return {"id": req.get("id"), "ok": False,
                     "error": f"{type(exc).__name__}: {exc}"}
         result.update(id=req.get("id"), ok=True)
@@ -261,11 +268,24 @@ def serve(fd: int) -> None:
             write_all(fd, json.dumps(reply).encode() + b"\n")
 
 
+def set_process_name(name: bytes) -> None:
+    """Rename the agent (``comm``) so ``pkill python`` in a test does not hit it."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+    except (ImportError, OSError) as exc:
+        log(f"cannot rename the agent process ({exc}); continuing as python")
+        return
+    if libc.prctl(15, ctypes.c_char_p(name), 0, 0, 0) != 0:  # PR_SET_NAME
+        log(f"prctl(PR_SET_NAME) failed with errno {ctypes.get_errno()}")
+
+
 def main() -> int:
     """Entry point: ``python -I -S guest_agent.py --port-name sbw.agent``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--port-name", default="sbw.agent")
     args = parser.parse_args()
+    set_process_name(b"sbw-agent")
     path = find_port(args.port_name)
     fd = os.open(path, os.O_RDWR)
     log(f"serving on {path}")

@@ -117,7 +117,12 @@ class VcanVirtualMachine:
         argv = qemu_argv(self.image, self.shared_dir, socket_path,
                          self.run_dir / "console.log", self.config)
         start = time.monotonic()
-        self._qemu = QemuProcess(argv, self.run_dir / "console.log", self.run_dir / "qemu.log")
+        try:
+            self._qemu = QemuProcess(argv, self.run_dir / "console.log",
+                                     self.run_dir / "qemu.log")
+        except (VmError, OSError):
+            shutil.rmtree(self.run_dir, ignore_errors=True)
+            raise
         self._finalizer = weakref.finalize(self, _cleanup, self._qemu, self.run_dir,
                                            self.keep_run_dir)
         try:
@@ -295,6 +300,17 @@ class VcanVirtualMachine:
         """SIGKILL every spawned process group still running; return those killed."""
         killed = set(self._request("kill_all", 60.0)["killed"])
         return [p for p in self._spawned if p.handle in killed]
+
+    def read_guest_file(self, path: str | os.PathLike, max_bytes: int = 1 << 20) -> str:
+        """Read a file as the guest sees it (``/proc/...``, guest ``/tmp``), no exec.
+
+        Raises
+        ------
+        GuestCommandError
+            If the guest cannot open the file.
+        """
+        return self._request("read", self.reply_grace, path=os.fspath(path),
+                             max_bytes=max_bytes)["text"]
 
     def ping(self) -> float:
         """Round trip to the agent; returns the guest uptime in seconds."""

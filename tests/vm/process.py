@@ -66,7 +66,8 @@ class GuestProcess:
         Guest pid (= process group id).
     command : str or sequence of str
     stdout_path, stderr_path : Path or None
-        Host-visible files (inside the writable share) receiving the output.
+        Files receiving the output (host-visible when inside ``vm.shared_dir``;
+        :meth:`read_stdout` reads other paths through the agent).
     returncode : int or None
         Last exit status seen (None while running).
     """
@@ -143,22 +144,25 @@ class GuestProcess:
 
     def read_stdout(self) -> str:
         """Current content of the stdout file ('' if none yet)."""
-        return _read(self.stdout_path)
+        return self._read(self.stdout_path)
 
     def read_stderr(self) -> str:
         """Current content of the stderr file ('' if none yet)."""
-        return _read(self.stderr_path)
+        return self._read(self.stderr_path)
+
+    def _read(self, path: Path | None) -> str:
+        """Read on the host when *path* is in the share, else through the agent."""
+        if path is None:
+            return ""
+        if path.is_relative_to(self.vm.shared_dir):
+            try:
+                return path.read_text(errors="replace")
+            except FileNotFoundError:
+                return ""
+        return self.vm.read_guest_file(path)
 
     def output_tail(self, chars: int = 2000) -> str:
         """Tail of stdout and stderr, for error messages."""
         return (f"--- stdout ({self.stdout_path}) ---\n{self.read_stdout()[-chars:]}\n"
                 f"--- stderr ({self.stderr_path}) ---\n{self.read_stderr()[-chars:]}")
 
-
-def _read(path: Path | None) -> str:
-    if path is None:
-        return ""
-    try:
-        return path.read_text(errors="replace")
-    except FileNotFoundError:
-        return ""

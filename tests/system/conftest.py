@@ -1,0 +1,125 @@
+"""System tier: real SocketCAN (vcan0) inside a QEMU VM, see ``tests/vm``.
+
+Fixtures
+--------
+vcan_vm : session scope
+    A booted :class:`tests.vm.VcanVirtualMachine`. The guest's root is the
+    host's ``/`` (read-only), so the venv's console scripts (``sbw-ecu``,
+    ``sbw-plant``), ``candump``/``cansend`` and ``ip`` run there with the
+    repository as working directory; ``vcan_vm.shared_dir`` is writable and has
+    the same path on host and guest (put capture files there). Booted once per
+    session, powered off at the end.
+vcan_guest : function scope
+    The same VM; at teardown every background process the test spawned and
+    left running is SIGKILLed and ``vcan0`` is set UP again, so one test
+    cannot disturb the next.
+
+Every test using these fixtures gets the ``vcan`` marker (``pytest -m vcan``).
+
+Never skipped silently
+----------------------
+When QEMU, busybox or the kernel cannot be had, the tests FAIL (error at
+setup) with a message naming what failed; run
+``tests/vm/install-system-deps.sh`` as root to install the Debian packages.
+The only opt-out is explicit: ``SBW_SKIP_VCAN=1`` in the environment skips
+them with the reason "SBW_SKIP_VCAN=1 set by the user". CI never sets it.
+Other values than ``1``, ``0`` or empty are rejected.
+
+``SBW_VCAN_KEEP_RUN_DIR=1`` keeps the VM's run directory (console log, shared
+files) after the session, for debugging.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+_REPO = Path(__file__).resolve().parents[2]
+if str(_REPO) not in sys.path:
+    sys.path.insert(0, str(_REPO))
+
+import tests.vm as _vm_pkg  # noqa: E402
+from tests.vm import VcanVirtualMachine, VmError  # noqa: E402
+
+if Path(_vm_pkg.__file__).resolve().parent != _REPO / "tests" / "vm":
+    raise ImportError(f"`tests.vm` resolved to {_vm_pkg.__file__}, not {_REPO}/tests/vm: "
+                      "another top-level package named `tests` shadows the repository's")
+
+SKIP_VARIABLE = "SBW_SKIP_VCAN"
+SKIP_REASON = "SBW_SKIP_VCAN=1 set by the user"
+_STATS_KEY = pytest.StashKey[dict]()
+
+
+def _skip_requested() -> bool:
+    value = os.environ.get(SKIP_VARIABLE, "")
+    if value in ("", "0"):
+        return False
+    if value == "1":
+        return True
+    pytest.fail(f"{SKIP_VARIABLE}={value!r} is not understood: only {SKIP_VARIABLE}=1 skips "
+                "the vcan VM tests (unset it or set 0 to run them)", pytrace=False)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark every test that uses the VM with ``vcan`` (before ``-m`` selects)."""
+    for item in items:
+        if {"vcan_vm", "vcan_guest"} & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.vcan)
+
+
+@pytest.fixture(scope="session")
+def vcan_vm(request: pytest.FixtureRequest):
+    """Session-wide VM with vcan0 UP (see the module docstring)."""
+    if _skip_requested():
+        pytest.skip(SKIP_REASON)
+    capture = request.config.pluginmanager.getplugin("capturemanager")
+
+    def log(message: str) -> None:
+        with capture.global_and_fixture_disabled():
+            print(f"\nsbw-vcan-vm: {message}", flush=True)
+
+    vm = VcanVirtualMachine(cwd=request.config.rootpath, log=log,
+                            keep_run_dir=os.environ.get("SBW_VCAN_KEEP_RUN_DIR") == "1")
+    try:
+        vm.boot()
+    except VmError as exc:
+        vm.close()
+        pytest.fail(f"the vcan VM could not be started: {type(exc).__name__}: {exc}\n"
+                    f"(these tests are never skipped silently; {SKIP_VARIABLE}=1 opts out "
+                    "explicitly)", pytrace=False)
+    request.config.stash[_STATS_KEY] = {
+        "image": vm.image, "boot": vm.boot_seconds, "hello": vm.hello, "vm": vm}
+    yield vm
+    vm.close()
+
+
+@pytest.fixture
+def vcan_guest(vcan_vm: VcanVirtualMachine):
+    """The session VM, cleaned after the test (leftover processes killed, vcan0 UP)."""
+    already = {p.handle for p in vcan_vm.background_processes()}
+    yield vcan_vm
+    if not vcan_vm.alive:
+        pytest.fail(f"the vcan VM died during the test:\n{vcan_vm.console_tail()}",
+                    pytrace=False)
+    for proc in vcan_vm.background_processes():
+        if proc.handle not in already and proc.poll() is None:
+            proc.kill()
+            proc.wait(10.0)
+    vcan_vm.run(["ip", "link", "set", "vcan0", "up"], timeout=30.0, check=True)
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config) -> None:
+    """Report VM timings (image, boot) at the end of the run."""
+    stats = config.stash.get(_STATS_KEY, None)
+    if not stats:
+        return
+    image = stats["image"]
+    terminalreporter.write_sep("-", "vcan VM")
+    terminalreporter.write_line(
+        f"kernel {image.release} ({'built' if image.built else 'cached'} in "
+        f"{image.seconds:.1f} s, {image.kernel.name}), boot {stats['boot']:.1f} s, "
+        f"guest python {stats['hello'].get('python')}")
