@@ -18,6 +18,7 @@ and its E2E counter does not advance, so the receiver sees no gap.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from types import MappingProxyType
 
 from ecu.core import EcuOutputs
 from ecu.inputs import InputReceiver
@@ -27,12 +28,12 @@ from sbwbus.e2e import E2EProtector
 from sbwbus.errors import ConfigError
 
 #: Per fault: (state signal, magnitude signal, magnitude message, bit of NotIsolableMask).
-FAULT_SIGNALS: Mapping[str, tuple[str, str, str, int]] = {
+FAULT_SIGNALS: Mapping[str, tuple[str, str, str, int]] = MappingProxyType({
     "yaw_rate_sensor": ("FaultStateYrs", "YrsFaultEst", "EcuSensorFault", 0),
     "steering_angle_sensor": ("FaultStateSas", "SasFaultEst", "EcuSensorFault", 1),
     "cornering_stiffness": ("FaultStateCaf", "DeltaCafEst", "EcuParamFault", 2),
     "damping": ("FaultStateRs", "DeltaRsEst", "EcuParamFault", 3),
-}
+})
 STATUS = "EcuFaultStatus"
 HEALTH = "EcuHealth"
 RX_ERRORS = "EcuRxErrors"

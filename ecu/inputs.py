@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
+from types import MappingProxyType
 
 from ecu.core import EcuInputs
 from sbwbus.codec import Codec, MessageCodec
@@ -44,13 +45,13 @@ from sbwbus.e2e import COUNTER_MAX, DEFAULT_MAX_DELTA_COUNTER, E2EChecker, E2ESt
 from sbwbus.errors import ConfigError
 
 #: The messages and signals the ECU needs, and the EcuInputs field each signal feeds.
-REQUIRED_SIGNALS: Mapping[str, Mapping[str, str]] = {
+REQUIRED_SIGNALS: Mapping[str, Mapping[str, str]] = MappingProxyType({
     "SasSteering": {"SteerAngle": "steering_angle_rad", "SteerRate": "steering_rate_rad_per_s"},
     "SasTorque": {"SteerTorqueCmd": "torque_command_n_m"},
     "YrsYawRate": {"YawRate": "yaw_rate_rad_per_s"},
     "InsSideslip": {"Sideslip": "sideslip_rad", "SideslipValid": "sideslip_valid"},
     "InsSpeed": {"VehicleSpeed": "speed_m_per_s"},
-}
+})
 ECU_NODE = "SBW_ECU"
 _TIME_EPS_S = 1e-9
 

@@ -30,6 +30,7 @@ import os
 import struct
 from collections.abc import Iterator
 from pathlib import Path
+from types import MappingProxyType
 
 import can
 import numpy as np
@@ -45,8 +46,9 @@ from sbwbus.errors import ConfigError
 
 TRUTH_MESSAGE = "PlantTruth"
 #: PlantTruth signal of each fault.
-TRUTH_SIGNALS = {"yaw_rate_sensor": "TruthYrsFault", "steering_angle_sensor": "TruthSasFault",
-                 "cornering_stiffness": "TruthDeltaCaf", "damping": "TruthDeltaRs"}
+TRUTH_SIGNALS = MappingProxyType({
+    "yaw_rate_sensor": "TruthYrsFault", "steering_angle_sensor": "TruthSasFault",
+    "cornering_stiffness": "TruthDeltaCaf", "damping": "TruthDeltaRs"})
 ECU_LOG = "ecu.log"
 METRICS = "metrics.json"
 LOG_CHANNEL = "vcan0"

@@ -18,6 +18,7 @@ SideslipValid=0`` (the INS says "invalid"); any other NaN skips that frame this 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from types import MappingProxyType
 
 import can
 
@@ -27,23 +28,23 @@ from sbwbus.e2e import E2EProtector
 from sbwbus.errors import ConfigError
 
 #: Message -> {signal: PlantSample field}, sent every tick.
-SENSOR_SIGNALS: Mapping[str, Mapping[str, str]] = {
+SENSOR_SIGNALS: Mapping[str, Mapping[str, str]] = MappingProxyType({
     "SasSteering": {"SteerAngle": "measured_steering_angle_rad",
                     "SteerRate": "measured_steering_rate_rad_per_s"},
     "SasTorque": {"SteerTorqueCmd": "torque_command_n_m"},
     "YrsYawRate": {"YawRate": "measured_yaw_rate_rad_per_s"},
     "InsSideslip": {"Sideslip": "measured_sideslip_rad", "SideslipValid": "sideslip_valid"},
     "InsSpeed": {"VehicleSpeed": "speed_m_per_s"},
-}
+})
 #: The truth frame, sent only when asked for.
-TRUTH_SIGNALS: Mapping[str, Mapping[str, str]] = {
+TRUTH_SIGNALS: Mapping[str, Mapping[str, str]] = MappingProxyType({
     "PlantTruth": {"TruthYrsFault": "yaw_rate_sensor_fault_rad_per_s",
                    "TruthSasFault": "steering_angle_sensor_fault_rad",
                    "TruthDeltaCaf": "cornering_stiffness_delta_n_per_rad",
                    "TruthDeltaRs": "damping_delta_n_m_s_per_rad"},
-}
+})
 #: Value signal -> its validity signal: a NaN value is sent as 0 with validity 0.
-VALIDITY_SIGNALS = {"Sideslip": "SideslipValid"}
+VALIDITY_SIGNALS: Mapping[str, str] = MappingProxyType({"Sideslip": "SideslipValid"})
 PLANT_NODES = "SAS,YRS,INS,PLANT_SIM"
 
 
