@@ -15,6 +15,11 @@ class ImageError(VmError):
     """The kernel or the initramfs could not be fetched or built."""
 
 
+class AptError(ImageError):
+    """apt could not resolve or download the kernel package (stale or missing
+    package lists are the usual cause; ``apt-get update`` fixes them)."""
+
+
 class VmBootError(VmError):
     """QEMU could not be started or the guest agent never said hello."""
 

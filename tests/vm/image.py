@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 from . import kernel_package as kp
-from .errors import ImageError
+from .errors import AptError, ImageError
 from .initramfs import build_initramfs, find_static_busybox, initramfs_key
 
 CACHE_DIR_NAME = "sbw-vcan-vm"
@@ -83,16 +83,19 @@ def _locked(path: Path) -> Iterator[None]:
 
 
 def _resolve(root: Path, log: Callable[[str], None]) -> kp.KernelPackage:
-    """Ask apt for the kernel; fall back to the newest cached one if apt cannot say."""
+    """Ask apt for the kernel; else the newest cached one; else apt-get update + retry."""
     try:
         return kp.resolve_kernel_package()
     except ImageError as exc:
         cached = sorted(root.glob("*/kernel.json"), key=lambda p: p.stat().st_mtime)
-        if not cached:
+        if cached:
+            meta = json.loads(cached[-1].read_text())
+            log(f"apt could not resolve the kernel ({exc}); using cached {meta['release']}")
+            return kp.KernelPackage(meta["package"], meta["release"], meta["version"])
+        if not isinstance(exc, AptError) or os.geteuid() != 0:
             raise
-        meta = json.loads(cached[-1].read_text())
-        log(f"apt could not resolve the kernel ({exc}); using cached {meta['release']}")
-        return kp.KernelPackage(meta["package"], meta["release"], meta["version"])
+        kp.apt_update(log)
+        return kp.resolve_kernel_package()
 
 
 def _kernel_is_cached(kdir: Path) -> bool:
@@ -138,6 +141,14 @@ def _fetch_kernel(pkg: kp.KernelPackage, root: Path, log: Callable[[str], None])
         shutil.rmtree(scratch, ignore_errors=True)
 
 
+def _fetch_locked(pkg: kp.KernelPackage, root: Path, log: Callable[[str], None]) -> None:
+    """Fetch *pkg* under its lock unless another process did it meanwhile."""
+    with _locked(root / f"{pkg.release}.lock"):
+        if not _kernel_is_cached(root / pkg.release):
+            log(f"no cached kernel {pkg.release} in {root / pkg.release}")
+            _fetch_kernel(pkg, root, log)
+
+
 def ensure_image(log: Callable[[str], None] = _stderr_log) -> VmImage:
     """Return a bootable image, fetching/building into the cache when needed.
 
@@ -159,13 +170,20 @@ def ensure_image(log: Callable[[str], None] = _stderr_log) -> VmImage:
     root = cache_root()
     root.mkdir(parents=True, exist_ok=True)
     pkg = _resolve(root, log)
-    kdir = root / pkg.release
     built = False
+    if not _kernel_is_cached(root / pkg.release):
+        try:
+            _fetch_locked(pkg, root, log)
+        except AptError as exc:
+            if os.geteuid() != 0:
+                raise
+            log(f"{str(exc).splitlines()[0].rstrip(':')}; refreshing the package lists and retrying once")
+            kp.apt_update(log)
+            pkg = kp.resolve_kernel_package()
+            _fetch_locked(pkg, root, log)
+        built = True
+    kdir = root / pkg.release
     with _locked(root / f"{pkg.release}.lock"):
-        if not _kernel_is_cached(kdir):
-            log(f"no cached kernel {pkg.release} in {kdir}")
-            _fetch_kernel(pkg, root, log)
-            built = True
         meta = json.loads((kdir / "kernel.json").read_text())
         modules = [kdir / "modules" / name for name in meta["modules"]]
         busybox = find_static_busybox()

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
-from .errors import ImageError
+from .errors import AptError, ImageError
 
 META_PACKAGE = "linux-image-amd64"
 
@@ -60,8 +60,8 @@ class KernelPackage:
 
 
 def _run(argv: Sequence[str], what: str, cwd: Path | None = None,
-         timeout: float = 600.0) -> str:
-    """Run a host tool and return its stdout, raising :class:`ImageError`."""
+         timeout: float = 600.0, error: type[ImageError] = ImageError) -> str:
+    """Run a host tool and return its stdout, raising *error* (an :class:`ImageError`)."""
     try:
         proc = subprocess.run(list(argv), cwd=cwd, capture_output=True, text=True,
                               timeout=timeout, check=False)
@@ -71,7 +71,7 @@ def _run(argv: Sequence[str], what: str, cwd: Path | None = None,
     except subprocess.TimeoutExpired as exc:
         raise ImageError(f"{what}: {' '.join(argv)} timed out after {timeout:.0f} s") from exc
     if proc.returncode != 0:
-        raise ImageError(f"{what}: {' '.join(argv)} exited {proc.returncode}:\n"
+        raise error(f"{what}: {' '.join(argv)} exited {proc.returncode}:\n"
                          f"{proc.stderr.strip() or proc.stdout.strip()}")
     return proc.stdout
 
@@ -94,14 +94,20 @@ def resolve_kernel_package(meta: str = META_PACKAGE) -> KernelPackage:
         If apt does not know the meta package (no ``apt-get update`` yet?).
     """
     hint = "(has `apt-get update` been run? tests/vm/install-system-deps.sh does it)"
-    out = _run(["apt-cache", "depends", meta], f"resolving {meta} {hint}")
+    out = _run(["apt-cache", "depends", meta], f"resolving {meta} {hint}", error=AptError)
     names = [m.group(1) for m in re.finditer(r"Depends:\s*(linux-image-\S+)", out)]
     for name in names:
         match = _PACKAGE_RE.match(name)
         if match:
             return KernelPackage(name, match.group(1))
-    raise ImageError(f"apt-cache depends {meta} names no linux-image-<release> package "
+    raise AptError(f"apt-cache depends {meta} names no linux-image-<release> package "
                      f"{hint}; output was:\n{out.strip()}")
+
+
+def apt_update(log: Callable[[str], None]) -> None:
+    """Refresh the package lists (``apt-get update``; needs root)."""
+    log("running apt-get update")
+    _run(["apt-get", "update"], "refreshing the apt package lists", error=AptError)
 
 
 def download_and_extract(pkg: KernelPackage, scratch: Path,
@@ -126,7 +132,8 @@ def download_and_extract(pkg: KernelPackage, scratch: Path,
     log(f"fetching Debian kernel package {pkg.name} (~70 MB, apt-get download) "
         f"into {scratch}")
     _run(["apt-get", "download", pkg.name],
-         f"downloading {pkg.name} (stale apt lists? run apt-get update)", cwd=scratch)
+         f"downloading {pkg.name} (stale apt lists? run apt-get update)", cwd=scratch,
+         error=AptError)
     debs = sorted(scratch.glob(f"{pkg.name}_*.deb"))
     if not debs:
         raise ImageError(f"apt-get download {pkg.name} left no .deb in {scratch}")
