@@ -79,6 +79,9 @@ def vcan_vm(request: pytest.FixtureRequest):
     capture = request.config.pluginmanager.getplugin("capturemanager")
 
     def log(message: str) -> None:
+        if capture is None:  # -p no:capture
+            print(f"\nsbw-vcan-vm: {message}", flush=True)
+            return
         with capture.global_and_fixture_disabled():
             print(f"\nsbw-vcan-vm: {message}", flush=True)
 
@@ -92,7 +95,7 @@ def vcan_vm(request: pytest.FixtureRequest):
                     f"(these tests are never skipped silently; {SKIP_VARIABLE}=1 opts out "
                     "explicitly)", pytrace=False)
     request.config.stash[_STATS_KEY] = {
-        "image": vm.image, "boot": vm.boot_seconds, "hello": vm.hello, "vm": vm}
+        "image": vm.image, "boot": vm.boot_seconds, "hello": vm.hello}
     yield vm
     vm.close()
 

@@ -53,6 +53,9 @@ def guest_environment(share: str, extra: Mapping[str, str] | None = None) -> dic
         ``PYTHONPATH`` and the other :data:`PASSTHROUGH` variables, ``HOME`` and
         ``TMPDIR`` on the guest tmpfs, unbuffered Python without bytecode
         writing (the root is read-only), ``MPLBACKEND=Agg``, ``SBW_VCAN_GUEST=1``.
+        python-can's ``CAN_*`` variables are deliberately NOT copied: a host
+        setting meant for unit tests must not redirect the guest's bus; pass
+        them in *extra* when a test wants them.
     """
     env = {key: os.environ[key] for key in PASSTHROUGH if key in os.environ}
     env.update({key: value for key, value in os.environ.items()

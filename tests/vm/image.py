@@ -177,7 +177,8 @@ def ensure_image(log: Callable[[str], None] = _stderr_log) -> VmImage:
         except AptError as exc:
             if os.geteuid() != 0:
                 raise
-            log(f"{str(exc).splitlines()[0].rstrip(':')}; refreshing the package lists and retrying once")
+            first_line = str(exc).splitlines()[0].rstrip(":")
+            log(f"{first_line}; refreshing the package lists and retrying once")
             kp.apt_update(log)
             pkg = kp.resolve_kernel_package()
             _fetch_locked(pkg, root, log)
