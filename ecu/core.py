@@ -118,15 +118,17 @@ class EcuCore:
         if self._previous is None:
             diagnosis = self.bank.idle()
         else:
-            previous_out, previous_z, previous_u = self._previous
+            previous_out, previous_y, previous_u = self._previous
             r = self.observer.equivalent_injection(previous_out, out.output_error)
             # the torque is sampled, not held: over the period it moves from u[k-1] to u[k]
             r -= self._gamma_torque * (0.5 * (u[0] - previous_u[0]))
-            diagnosis = self.bank.step(r, previous_z)
+            # regressors on the measured state of the period: in ideal sliding z = y, whereas the
+            # boundary-layer z carries part of an unmodelled fault (~14 % of a damping fault)
+            diagnosis = self.bank.step(r, previous_y, 0.5 * (u + previous_u))
             if self._settling > 0:              # filters still settling: no verdict yet
                 self._settling -= 1
                 diagnosis = self.bank.idle()
-        self._previous = (out, z, u)
+        self._previous = (out, y, u)
         self._z = z_next
         indications, magnitudes = self._indications(diagnosis)
         indications = self._ambiguous_combinations(indications)

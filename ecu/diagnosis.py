@@ -110,12 +110,12 @@ class HypothesisBank:
         for estimator in self.estimators:
             estimator.restart_least_squares()
 
-    def step(self, r: np.ndarray, z: np.ndarray) -> Diagnosis:
+    def step(self, r: np.ndarray, z: np.ndarray, u: np.ndarray | None = None) -> Diagnosis:
         """Advance every hypothesis with the equivalent injection ``r`` and observer state ``z``
         of the same period (see :meth:`SlidingModeObserver.equivalent_injection`)."""
         floor = self.row_sigma[0]
         for index, estimator in enumerate(self.estimators):
-            estimator.step(r, z, self.weights)
+            estimator.step(r, z, self.weights, u)
             sigma = self.row_sigma[index]
             rows = sigma > 0.05 * floor                # rows H leaves as a check
             if not rows.any():

@@ -81,6 +81,8 @@ class HypothesisEstimator:
         self.multiplicative = [i for i, name in enumerate((CORNERING, DAMPING)) if name in faults]
         self._phi = model.phi
         self._gamma_m = model.gamma_m
+        self._phi_sens = model.phi_sensitivity
+        self._gamma_sens = model.gamma_sensitivity
         self._a_over_v = model.continuous.cg_to_front_axle_m / model.continuous.speed_m_per_s
         period = model.period_s
         self._a_sensor = _alpha(period, tuning.sensor_filter_s)
@@ -132,7 +134,7 @@ class HypothesisEstimator:
         self._info[:] = 0.0
         self._moment[:] = 0.0
 
-    def step(self, r: np.ndarray, z: np.ndarray, weights: np.ndarray) -> None:
+    def step(self, r: np.ndarray, z: np.ndarray, weights: np.ndarray, u: np.ndarray | None = None) -> None:
         """Advance by one period with injection ``r[k]`` and observer state ``z[k]``.
 
         ``weights`` are the inverse noise variances of the filtered rows.
@@ -140,10 +142,12 @@ class HypothesisEstimator:
         phi = self._phi
         g_old, h_old = self.f_gamma, self.f_delta
         # corrected state x_hat = z - M_s f_hat and regressors Q1, Q2
-        beta, gamma, delta, rate = z[0], z[1] - g_old, z[2] - h_old, z[3]
-        q1 = delta - beta - self._a_over_v * gamma
-        q2 = rate
-        mult = self._gamma_m * np.array([q1, q2]) * self._mask()   # Gamma_m diag(Q) (columns in H)
+        x_hat = np.array([z[0], z[1] - g_old, z[2] - h_old, z[3]])
+        # columns: effect of a unit dC_af, dR_s over the period, dPhi x + dGamma u (exact to
+        # first order; ~ Gamma_m diag(Q1, Q2) when the state is constant over the period)
+        if u is None:
+            u = np.zeros(2)
+        mult = (self._phi_sens @ x_hat + self._gamma_sens @ u).T * self._mask()
         mult_effect = mult @ self.theta
         # sensor faults: dynamic inversion of rows 2 and 3 of (*)
         if self.has_gamma:
