@@ -155,8 +155,9 @@ def test_no_fault_gives_zero_estimates():
 # -------------------------------------------------------------------- exact structure (synthetic)
 
 def _synthetic(period, sensor, theta, steps, faults, tuning=ReconstructionTuning()):
-    """Drive an estimator with the exact ideal-sliding injection of eq. (*):
-    r[k] = M_s f[k+1] - Phi M_s f[k] + Gamma_m diag(Q(x[k])) theta, z[k] = x[k] + M_s f[k]."""
+    """Drive an estimator with the exact ideal-sliding injection of eq. (*), the multiplicative
+    part to first order: r[k] = M_s f[k+1] - Phi M_s f[k] + sum_j theta_j (dPhi_j x[k] + dGamma_j u[k]),
+    z[k] = x[k] + M_s f[k]."""
     setup = setup_for(period, weighted=not set(faults) <= {GAMMA, DELTA})
     discrete = setup.design.model
     model = discrete.continuous
@@ -167,13 +168,14 @@ def _synthetic(period, sensor, theta, steps, faults, tuning=ReconstructionTuning
     history = []
     for k in range(steps):
         u = np.array([reference_torque(k * period), 0.0])
-        q = np.array(model.regressors(x))
         f_now, f_next = sensor(k), sensor(k + 1)
-        r = m_s @ f_next - discrete.phi @ m_s @ f_now + discrete.gamma_m @ (q * theta)
-        estimator.step(r, x + m_s @ f_now, setup.weights)
+        effect = sum(theta[j] * (discrete.phi_sensitivity[j] @ x + discrete.gamma_sensitivity[j] @ u)
+                     for j in range(2))
+        r = m_s @ f_next - discrete.phi @ m_s @ f_now + effect
+        estimator.step(r, x + m_s @ f_now, setup.weights, u)
         history.append((f_next, estimator.f_gamma, estimator.f_delta, estimator.theta.copy(),
                         estimator.residual.copy()))
-        x = phi_p @ x + gamma_p @ u + discrete.gamma_m @ (q * theta)
+        x = phi_p @ x + gamma_p @ u + effect
     return estimator, history
 
 
