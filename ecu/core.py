@@ -80,7 +80,6 @@ class EcuCore:
         self.period_s = calibration.observer.period_s
         self._settle_steps = max(1, round(tuning.settle_s / self.period_s))
         self._settling = self._settle_steps
-        self.monitors = {name: FaultMonitor(self.period_s, tuning.monitor) for name in FAULT_NAMES}
         self._design_for(calibration.vehicle.speed_m_per_s)
 
     def _design_for(self, speed_m_per_s: float) -> None:
@@ -95,8 +94,11 @@ class EcuCore:
         self._z: np.ndarray | None = None
         self._previous = None
         self._held = {name: 0.0 for name in FAULT_NAMES}
-        for monitor in self.monitors.values():
-            monitor.reset()
+        # a fault that forms an ill-posed pair with another at this speed (dC_af with f_delta)
+        # is confirmed only after the longer window in which the regressor variation separates them
+        ambiguous = {name for pair in self.bank.ill_posed for name in pair}
+        self.monitors = {name: FaultMonitor(self.period_s, self.tuning.monitor, slow=name in ambiguous)
+                         for name in FAULT_NAMES}
 
     def step(self, inputs: EcuInputs) -> EcuOutputs:
         """Run one period."""

@@ -41,9 +41,10 @@ class DiagnosisTuning:
 
     score_window_s: float = 0.2
     detection_threshold: float = 8.0
-    consistency_threshold: float = 2.5
-    ambiguity_ratio: float = 0.5
+    consistency_threshold: float = 3.0
     relative_consistency: float = 0.1
+    penalty: float = 3.0
+    ambiguity_margin: float = 0.3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,34 +132,26 @@ class HypothesisBank:
         return Diagnosis(False, None, (), {h: float(s) for h, s in zip(self.hypotheses, self.scores)})
 
     def _decide(self) -> Diagnosis:
+        """Penalised likelihood-ratio choice among the hypotheses.
+
+        ``cost_H = S_H + penalty |H|``; the cheapest non-empty H is the explanation if it
+        explains (``S_H`` below ``max(consistency_threshold, relative_consistency S_empty)``)
+        and no hypothesis that is neither its subset nor its superset comes within
+        ``ambiguity_margin`` of its cost.  Otherwise the pattern is not isolable and the
+        faults of the close explanations are the candidates.
+        """
         tuning = self.tuning
         scores = {h: float(s) for h, s in zip(self.hypotheses, self.scores)}
-        detected = self.scores[0] > tuning.detection_threshold
-        if not detected:
+        if not self.scores[0] > tuning.detection_threshold:
             return Diagnosis(False, None, (), scores)
+        costs = sorted((s + tuning.penalty * len(h), h) for h, s in scores.items() if h)
+        best_cost, best = costs[0]
+        limit = best_cost * (1.0 + tuning.ambiguity_margin)
+        rivals = [h for c, h in costs[1:] if c <= limit and not (set(h) <= set(best) or set(best) <= set(h))]
         bound = max(tuning.consistency_threshold, tuning.relative_consistency * float(self.scores[0]))
-        for size in (1, 2):
-            sized = [(s, h) for h, s in scores.items() if len(h) == size]
-            sized.sort()
-            explaining = [(s, h) for s, h in sized if s < bound]
-            if not explaining:
-                continue
-            best_score, best = explaining[0]
-            rivals = [(s, h) for s, h in sized[1:] if s * tuning.ambiguity_ratio < best_score and
-                      not set(h) <= set(best)]
-            if rivals and size == 1:
-                # two single faults explain about equally: the smallest pair holding both decides
-                continue
-            if rivals:
-                candidates = tuple(name for name in FAULT_NAMES if name in set(best).union(*(h for _, h in rivals)))
-                return Diagnosis(True, None, candidates, scores)
+        if scores[best] < bound and not rivals:
             return Diagnosis(True, best, (), scores)
-        # nothing well posed explains the data: report the close explanations as candidates
-        ranked = sorted((s, h) for h, s in scores.items() if h)
-        involved = set(ranked[0][1])
-        for s, h in ranked[1:]:
-            if s * tuning.ambiguity_ratio < ranked[0][0]:
-                involved |= set(h)
+        involved = set(best).union(*rivals)
         return Diagnosis(True, None, tuple(name for name in FAULT_NAMES if name in involved), scores)
 
     def magnitudes(self, faults: tuple[str, ...]) -> dict[str, float]:

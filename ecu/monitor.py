@@ -3,7 +3,8 @@
 States (the DBC value table uses the same numbers)::
 
     OK = 0            nothing indicated
-    SUSPECTED = 1     indicated, not yet for ``confirm_s``
+    SUSPECTED = 1     indicated, not yet for ``confirm_s`` (``slow_confirm_s`` for a fault of an
+                      ill-posed pair)
     CONFIRMED = 2     isolated continuously for ``confirm_s``
     NOT_ISOLABLE = 3  part of an ambiguous pattern for ``confirm_s`` (candidate set reported)
     NOT_ESTIMABLE = 4 isolated multiplicative fault, but too little excitation right now
@@ -43,13 +44,15 @@ class MonitorTuning:
 
     confirm_s: float = 0.5
     clear_s: float = 0.5
+    slow_confirm_s: float = 2.0
 
 
 class FaultMonitor:
     """Debounce of one fault: ``update(indication) -> FaultState`` once per period."""
 
-    def __init__(self, period_s: float, tuning: MonitorTuning) -> None:
-        self._confirm_steps = max(1, round(tuning.confirm_s / period_s))
+    def __init__(self, period_s: float, tuning: MonitorTuning, slow: bool = False) -> None:
+        confirm_s = tuning.slow_confirm_s if slow else tuning.confirm_s
+        self._confirm_steps = max(1, round(confirm_s / period_s))
         self._clear_steps = max(1, round(tuning.clear_s / period_s))
         self.reset()
 

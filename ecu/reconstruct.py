@@ -51,10 +51,10 @@ class ReconstructionTuning:
         Time constant pulling the integrated steering-angle fault to its static evidence.
     """
 
-    sensor_filter_s: float = 0.03
+    sensor_filter_s: float = 0.08
     multiplicative_filter_s: float = 0.2
     multiplicative_window_s: float = 0.5
-    damping_window_s: float = 0.5
+    damping_window_s: float = 0.3
     residual_filter_s: float = 0.3
     whitening: bool = True
     row3_filter_s: float = 1.0
