@@ -70,12 +70,15 @@ class Diagnosis:
 
 
 def hypothesis_bank(model: SbwModel) -> list[tuple[str, ...]]:
-    """The empty set, every single fault and every well-posed pair at the model's speed."""
+    """The empty set, every single fault and every pair.
+
+    Well-posed pairs can be isolated; the ill-posed and ill-conditioned ones (see
+    :func:`ill_posed_pairs`) are kept as *ambiguous* explanations: when one of them explains the
+    data best, the verdict is "not isolable" with its faults as candidates, never one of them.
+    """
     bank: list[tuple[str, ...]] = [()]
     bank += [(name,) for name in FAULT_NAMES]
-    for pair in itertools.combinations(FAULT_NAMES, 2):
-        if fault_set_posedness(model, pair).well_posed and pair not in ILL_CONDITIONED:
-            bank.append(pair)
+    bank += list(itertools.combinations(FAULT_NAMES, 2))
     return bank
 
 
@@ -149,7 +152,7 @@ class HypothesisBank:
         limit = best_cost * (1.0 + tuning.ambiguity_margin)
         rivals = [h for c, h in costs[1:] if c <= limit and not (set(h) <= set(best) or set(best) <= set(h))]
         bound = max(tuning.consistency_threshold, tuning.relative_consistency * float(self.scores[0]))
-        if scores[best] < bound and not rivals:
+        if scores[best] < bound and not rivals and best not in self.ill_posed:
             return Diagnosis(True, best, (), scores)
         involved = set(best).union(*rivals)
         return Diagnosis(True, None, tuple(name for name in FAULT_NAMES if name in involved), scores)
