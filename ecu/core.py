@@ -126,7 +126,9 @@ class EcuCore:
             r -= self._gamma_torque * (0.5 * (u[0] - previous_u[0]))
             # regressors on the measured state of the period: in ideal sliding z = y, whereas the
             # boundary-layer z carries part of an unmodelled fault (~14 % of a damping fault)
-            diagnosis = self.bank.step(r, previous_y, 0.5 * (u + previous_u))
+            confirmed = frozenset(name for name, monitor in self.monitors.items()
+                                  if monitor.state is FaultState.CONFIRMED)
+            diagnosis = self.bank.step(r, previous_y, 0.5 * (u + previous_u), confirmed)
             if self._settling > 0:              # filters still settling: no verdict yet
                 self._settling -= 1
                 diagnosis = self.bank.idle()
@@ -137,7 +139,7 @@ class EcuCore:
         states = {name: self.monitors[name].update(indications[name]) for name in FAULT_NAMES}
         for name in FAULT_NAMES:
             # a confirmed fault keeps its last reconstruction through a period without a verdict
-            if name in magnitudes and indications[name] is not Indication.NONE:
+            if name in magnitudes:
                 self._held[name] = magnitudes[name]
             elif states[name] is FaultState.OK:
                 self._held[name] = 0.0
@@ -163,6 +165,13 @@ class EcuCore:
                         indications[name] = Indication.UNEXCITED
         for name in diagnosis.candidates:
             indications[name] = Indication.AMBIGUOUS
+        # a confirmed fault is reconstructed by the best hypothesis that holds it, even in a
+        # period whose verdict is another one (its magnitude keeps moving, e.g. random dR_s)
+        for name, monitor in self.monitors.items():
+            if monitor.state is FaultState.CONFIRMED and name not in magnitudes:
+                holder = self.bank.best_holding(name)
+                if holder is not None:
+                    magnitudes[name] = holder.magnitudes()[name]
         return indications, magnitudes
 
     def _ambiguous_combinations(self, indications: dict[str, Indication]) -> dict[str, Indication]:

@@ -44,6 +44,7 @@ class DiagnosisTuning:
     consistency_threshold: float = 3.0
     relative_consistency: float = 0.1
     penalty: float = 3.0
+    persistence_penalty: float = 0.5
     ambiguity_margin: float = 0.3
 
 
@@ -114,7 +115,8 @@ class HypothesisBank:
         for estimator in self.estimators:
             estimator.restart_least_squares()
 
-    def step(self, r: np.ndarray, z: np.ndarray, u: np.ndarray | None = None) -> Diagnosis:
+    def step(self, r: np.ndarray, z: np.ndarray, u: np.ndarray | None = None,
+             confirmed: frozenset[str] = frozenset()) -> Diagnosis:
         """Advance every hypothesis with the equivalent injection ``r`` and observer state ``z``
         of the same period (see :meth:`SlidingModeObserver.equivalent_injection`)."""
         floor = self.row_sigma[0]
@@ -128,13 +130,13 @@ class HypothesisBank:
                 variance = sigma[rows] ** 2 + estimator.parameter_variance_floor()[rows]
                 normalised = float(np.mean(estimator.residual[rows] ** 2 / variance))
             self.scores[index] += self._ewma * (normalised - self.scores[index])
-        return self._decide()
+        return self._decide(confirmed)
 
     def idle(self) -> Diagnosis:
         """The first period after a (re)start: no equivalent injection yet."""
         return Diagnosis(False, None, (), {h: float(s) for h, s in zip(self.hypotheses, self.scores)})
 
-    def _decide(self) -> Diagnosis:
+    def _decide(self, confirmed: frozenset[str] = frozenset()) -> Diagnosis:
         """Penalised likelihood-ratio choice among the hypotheses.
 
         ``cost_H = S_H + penalty |H|``; the cheapest non-empty H is the explanation if it
@@ -147,7 +149,7 @@ class HypothesisBank:
         scores = {h: float(s) for h, s in zip(self.hypotheses, self.scores)}
         if not self.scores[0] > tuning.detection_threshold:
             return Diagnosis(False, None, (), scores)
-        costs = sorted((s + tuning.penalty * len(h), h) for h, s in scores.items() if h)
+        costs = sorted((s + self._penalty(h, confirmed), h) for h, s in scores.items() if h)
         best_cost, best = costs[0]
         limit = best_cost * (1.0 + tuning.ambiguity_margin)
         rivals = [h for c, h in costs[1:] if c <= limit and not (set(h) <= set(best) or set(best) <= set(h))]
@@ -156,6 +158,22 @@ class HypothesisBank:
             return Diagnosis(True, best, (), scores)
         involved = set(best).union(*rivals)
         return Diagnosis(True, None, tuple(name for name in FAULT_NAMES if name in involved), scores)
+
+    def _penalty(self, faults: tuple[str, ...], confirmed: frozenset[str]) -> float:
+        """Complexity penalty: a fault already confirmed costs only ``persistence_penalty``
+        (it is likely still there), a new one ``penalty``."""
+        tuning = self.tuning
+        known = sum(1 for name in faults if name in confirmed)
+        return tuning.penalty * (len(faults) - known) + tuning.persistence_penalty * known
+
+    def best_holding(self, name: str) -> HypothesisEstimator | None:
+        """The estimator of the lowest-scoring well-posed hypothesis containing fault ``name``."""
+        best = None
+        for index, faults in enumerate(self.hypotheses):
+            if name in faults and faults not in self.ill_posed:
+                if best is None or self.scores[index] < self.scores[best]:
+                    best = index
+        return None if best is None else self.estimators[best]
 
     def magnitudes(self, faults: tuple[str, ...]) -> dict[str, float]:
         """Reconstructed magnitudes of ``faults`` from the estimator of exactly that set."""

@@ -54,7 +54,10 @@ class ReconstructionTuning:
     sensor_filter_s: float = 0.08
     multiplicative_filter_s: float = 0.2
     multiplicative_window_s: float = 0.5
-    damping_window_s: float = 0.3
+    damping_window_s: float = 0.5
+    change_window_s: float = 0.03
+    change_detect_s: float = 0.02
+    change_threshold: float = 3.0
     residual_filter_s: float = 0.3
     whitening: bool = True
     row3_filter_s: float = 1.0
@@ -90,6 +93,9 @@ class HypothesisEstimator:
             else np.full(4, _alpha(period, tuning.multiplicative_filter_s))
         self._forget = math.exp(-period / tuning.multiplicative_window_s)
         self._forget_damping = math.exp(-period / tuning.damping_window_s)
+        self._forget_fast = math.exp(-period / tuning.change_window_s)
+        self._a_misfit = _alpha(period, tuning.change_detect_s)
+        self._misfit_limit = tuning.change_threshold
         self._a_white = self._whitening(model, tuning.row3_filter_s) if tuning.whitening else np.ones(4)
         self._a_resid = _alpha(period, tuning.residual_filter_s)
         self._a_leak = _alpha(period, tuning.delta_leak_s)
@@ -125,6 +131,7 @@ class HypothesisEstimator:
         self._info = np.zeros((2, 2))
         self._moment = np.zeros(2)
         self.excitation = np.zeros(2)
+        self._damping_misfit = 1.0
         self.residual = np.zeros(4)
         self._residual_white = np.zeros(4)
         self._regressor_resid = np.zeros((4, 2))
@@ -202,7 +209,11 @@ class HypothesisEstimator:
             x = phi_lpf[3, 1]
             y = target[3] - phi_lpf[3, 0] * self.theta[0]
             w4 = weights[3]
-            forget = self._forget_damping
+            # change detection: a residual persistently beyond the noise means dR_s has moved
+            # (the piecewise-constant faults of Fig. 11): forget fast until the fit is back
+            error = (y - x * self.theta[1]) * math.sqrt(w4)
+            self._damping_misfit += self._a_misfit * (error * error - self._damping_misfit)
+            forget = self._forget_fast if self._damping_misfit > self._misfit_limit else self._forget_damping
             self._info[1, 1] = forget * self._info[1, 1] + w4 * x * x
             self._moment[1] = forget * self._moment[1] + w4 * x * y
             self.theta[1] = self._moment[1] / (self._info[1, 1] + self._prior[1])
