@@ -28,7 +28,8 @@ from ecu.isolability import fault_set_posedness
 from ecu.model import FAULT_NAMES, SbwModel
 from ecu.noisefloor import residual_noise_floor
 from ecu.observer import ObserverDesign
-from ecu.reconstruct import HypothesisEstimator, ReconstructionTuning
+from ecu.reconstruct import ReconstructionTuning
+from ecu.vectorbank import VectorisedReconstruction
 
 
 #: Well posed but too ill-conditioned under the reference noise to be reported as isolated.
@@ -101,35 +102,32 @@ class HypothesisBank:
         model = design.model
         self.hypotheses = hypothesis_bank(model.continuous)
         self.ill_posed = ill_posed_pairs(model.continuous)
-        self.estimators = [HypothesisEstimator(h, model, reconstruction) for h in self.hypotheses]
+        self.engine = VectorisedReconstruction(self.hypotheses, model, reconstruction)
+        self.estimators = [HypothesisView(self.engine, index) for index in range(len(self.hypotheses))]
         self._ewma = 1.0 - math.exp(-model.period_s / tuning.score_window_s)
         self.row_sigma, self.weights = residual_noise_floor(design, self.hypotheses, reconstruction, noise_sigma)
+        # rows each hypothesis leaves as a check (the others it absorbs), and their count
+        self._check = self.row_sigma > 0.05 * self.row_sigma[0]
+        self._check_count = self._check.sum(axis=1)
+        self._sigma2 = np.where(self._check, self.row_sigma ** 2, 1.0)
         self.scores = np.ones(len(self.hypotheses))
 
     def reset(self) -> None:
-        for estimator in self.estimators:
-            estimator.reset()
+        self.engine.reset()
         self.scores[:] = 1.0
 
     def restart_least_squares(self) -> None:
-        for estimator in self.estimators:
-            estimator.restart_least_squares()
+        self.engine.restart_least_squares()
 
     def step(self, r: np.ndarray, z: np.ndarray, u: np.ndarray | None = None,
              confirmed: frozenset[str] = frozenset()) -> Diagnosis:
         """Advance every hypothesis with the equivalent injection ``r`` and observer state ``z``
         of the same period (see :meth:`SlidingModeObserver.equivalent_injection`)."""
-        floor = self.row_sigma[0]
-        for index, estimator in enumerate(self.estimators):
-            estimator.step(r, z, self.weights, u)
-            sigma = self.row_sigma[index]
-            rows = sigma > 0.05 * floor                # rows H leaves as a check
-            if not rows.any():
-                normalised = math.inf                    # nothing left to check H against
-            else:
-                variance = sigma[rows] ** 2 + estimator.parameter_variance_floor()[rows]
-                normalised = float(np.mean(estimator.residual[rows] ** 2 / variance))
-            self.scores[index] += self._ewma * (normalised - self.scores[index])
+        engine = self.engine
+        engine.step(r, z, self.weights, np.zeros(2) if u is None else u)
+        variance = self._sigma2 + engine.parameter_variance_floor()
+        normalised = ((engine.residual ** 2 / variance) * self._check).sum(axis=1) / np.maximum(self._check_count, 1)
+        self.scores += self._ewma * (normalised - self.scores)
         return self._decide(confirmed)
 
     def idle(self) -> Diagnosis:
@@ -166,7 +164,7 @@ class HypothesisBank:
         known = sum(1 for name in faults if name in confirmed)
         return tuning.penalty * (len(faults) - known) + tuning.persistence_penalty * known
 
-    def best_holding(self, name: str) -> HypothesisEstimator | None:
+    def best_holding(self, name: str) -> "HypothesisView | None":
         """The estimator of the lowest-scoring well-posed hypothesis containing fault ``name``."""
         best = None
         for index, faults in enumerate(self.hypotheses):
@@ -179,3 +177,27 @@ class HypothesisBank:
         """Reconstructed magnitudes of ``faults`` from the estimator of exactly that set."""
         index = self.hypotheses.index(faults)
         return self.estimators[index].magnitudes()
+
+
+class HypothesisView:
+    """Read access to one hypothesis of the vectorised bank (magnitudes, theta, excitation)."""
+
+    def __init__(self, engine: VectorisedReconstruction, index: int) -> None:
+        self._engine = engine
+        self.index = index
+        self.faults = engine.hypotheses[index]
+
+    def magnitudes(self) -> dict[str, float]:
+        return self._engine.magnitudes(self.index)
+
+    @property
+    def theta(self) -> np.ndarray:
+        return self._engine.theta[self.index]
+
+    @property
+    def excitation(self) -> np.ndarray:
+        return self._engine.excitation[self.index]
+
+    @property
+    def residual(self) -> np.ndarray:
+        return self._engine.residual[self.index]
