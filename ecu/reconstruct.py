@@ -163,11 +163,11 @@ class HypothesisEstimator:
             g_new = 0.0
         if self.has_delta:
             h_new = phi[2, 2] * h_old + phi[2, 1] * g_old + r[2] - mult_effect[2]
-            # row 3 integrates: pull f_delta to the static evidence of a free row, where a
-            # remaining error dh shows as whitened residual -Phi_i3 dh (row 2, or row 1 when
-            # f_gamma owns row 2)
-            row = 0 if self.has_gamma else 1
-            h_new += self._a_leak * self._residual_white[row] / -phi[row, 2]
+            # row 3 integrates: pull f_delta to the static evidence of row 2, where a remaining
+            # error dh shows as whitened residual -Phi_23 dh.  Not when f_gamma owns row 2:
+            # row 1 is then the pair's main check, and a leak would let it explain anything.
+            if not self.has_gamma:
+                h_new += self._a_leak * self._residual_white[1] / -phi[1, 2]
         else:
             h_new = 0.0
         # predicted sensor part of (*): M_s f[k+1] - Phi M_s f[k]

@@ -47,7 +47,9 @@ class VectorisedReconstruction:
         self._c_rows[:, 1] = 1.0 - self._gamma_on
         # f_delta leak: from row 2, or row 1 when f_gamma owns row 2
         self._leak_row = np.where(self._gamma_on > 0, 0, 1)
-        self._leak_gain = reference._a_leak / -phi[self._leak_row, 2]
+        # no leak when f_gamma owns row 2: row 1 is then the pair's main check, and a leak
+        # would let (f_gamma, f_delta) explain anything there
+        self._leak_gain = (1.0 - self._gamma_on) * reference._a_leak / -phi[self._leak_row, 2]
         self._rows = np.arange(n)
         self.reset()
 
