@@ -93,6 +93,7 @@ class EcuCore:
         self.speed_m_per_s = speed_m_per_s
         self._z: np.ndarray | None = None
         self._previous = None
+        self._detected = False
         self._held = {name: 0.0 for name in FAULT_NAMES}
         # a fault that forms an ill-posed pair with another at this speed (dC_af with f_delta)
         # is confirmed only after the longer window in which the regressor variation separates them
@@ -132,6 +133,9 @@ class EcuCore:
             if self._settling > 0:              # filters still settling: no verdict yet
                 self._settling -= 1
                 diagnosis = self.bank.idle()
+            elif diagnosis.detected and not self._detected:
+                self.bank.restart_least_squares()   # onset: the fits start on the new regime
+            self._detected = diagnosis.detected
         self._previous = (out, y, u)
         self._z = z_next
         indications, magnitudes = self._indications(diagnosis)

@@ -132,14 +132,19 @@ class HypothesisEstimator:
         self._moment = np.zeros(2)
         self.excitation = np.zeros(2)
         self._damping_misfit = 1.0
+        self._cornering_misfit = 1.0
         self.residual = np.zeros(4)
         self._residual_white = np.zeros(4)
         self._regressor_resid = np.zeros((4, 2))
 
     def restart_least_squares(self) -> None:
-        """Drop the least-squares memory (a fault onset makes the old data a different regime)."""
+        """Restart the fits at a detected onset: the one-step injection has no memory, so
+        filters restarted together keep ``target = theta x`` exact from the first period of
+        the new regime, where filters that remember the old regime lag for seconds."""
         self._info[:] = 0.0
         self._moment[:] = 0.0
+        self._target_lpf[:] = 0.0
+        self._regressor_lpf[:] = 0.0
 
     def step(self, r: np.ndarray, z: np.ndarray, weights: np.ndarray, u: np.ndarray | None = None) -> None:
         """Advance by one period with injection ``r[k]`` and observer state ``z[k]``.
@@ -180,8 +185,9 @@ class HypothesisEstimator:
         self._regressor_lpf += self._a_mult[:, None] * (mult - self._regressor_lpf)
         if self.multiplicative:
             self._least_squares(weights)
-        # consistency residual of H, in the whitened domain of the fit, with the current theta
-        self._residual_white = self._target_lpf - self._regressor_lpf @ self.theta
+        # consistency residual of H: the whitened injection error with the current theta
+        predicted = sensor + mult @ self.theta
+        self._residual_white += self._a_white * ((r - predicted) - self._residual_white)
         self.residual += self._a_resid * (self._residual_white - self.residual)
         self._regressor_resid += self._a_resid * (self._regressor_lpf - self._regressor_resid)
         self.f_gamma, self.f_delta = g_new, h_new
@@ -201,6 +207,11 @@ class HypothesisEstimator:
             rows = self._c_rows
             w = weights[rows]
             x = phi_lpf[rows, 0]
+            # change detection as for dR_s below: a persistent misfit means dC_af has moved
+            error = float(w @ (target[rows] - x * self.theta[0]) ** 2) / len(rows)
+            self._cornering_misfit += self._a_misfit * (error - self._cornering_misfit)
+            if self._cornering_misfit > self._misfit_limit:
+                forget = self._forget_fast
             self._info[0, 0] = forget * self._info[0, 0] + float(w @ (x * x))
             self._moment[0] = forget * self._moment[0] + float(w @ (x * target[rows]))
             self.theta[0] = self._moment[0] / (self._info[0, 0] + self._prior[0])

@@ -65,13 +65,19 @@ class VectorisedReconstruction:
         self.info = np.zeros((n, 2))
         self.moment = np.zeros((n, 2))
         self.misfit = np.ones(n)
+        self.misfit_c = np.ones(n)
         self.residual = np.zeros((n, 4))
         self.residual_white = np.zeros((n, 4))
         self.regressor_resid = np.zeros((n, 4, 2))
 
     def restart_least_squares(self) -> None:
+        """Restart the fits at a detected onset: the one-step injection has no memory, so
+        filters restarted together keep ``target = theta x`` exact from the first period of
+        the new regime, where filters that remember the old regime lag for seconds."""
         self.info[:] = 0.0
         self.moment[:] = 0.0
+        self.target_lpf[:] = 0.0
+        self.regressor_lpf[:] = 0.0
 
     @property
     def excitation(self) -> np.ndarray:
@@ -104,8 +110,11 @@ class VectorisedReconstruction:
         # dC_af: weighted LS on its rows
         wc = weights * self._c_rows
         xc = reg[:, :, 0]
-        self.info[:, 0] = self._forget * self.info[:, 0] + (wc * xc * xc).sum(axis=1)
-        self.moment[:, 0] = self._forget * self.moment[:, 0] + (wc * xc * target).sum(axis=1)
+        error_c = (wc * (target - xc * self.theta[:, 0:1]) ** 2).sum(axis=1) / self._c_rows.sum(axis=1)
+        self.misfit_c += self._a_misfit * (error_c - self.misfit_c)
+        forget_c = np.where(self.misfit_c > self._misfit_limit, self._forget_fast, self._forget)
+        self.info[:, 0] = forget_c * self.info[:, 0] + (wc * xc * xc).sum(axis=1)
+        self.moment[:, 0] = forget_c * self.moment[:, 0] + (wc * xc * target).sum(axis=1)
         self.theta[:, 0] = self.mask[:, 0] * self.moment[:, 0] / (self.info[:, 0] + self._prior[0])
         # dR_s: row 4 after the dC_af part, change-adaptive forgetting
         w4 = weights[3]
@@ -118,7 +127,8 @@ class VectorisedReconstruction:
         self.moment[:, 1] = forget * self.moment[:, 1] + w4 * xr * yr
         self.theta[:, 1] = self.mask[:, 1] * self.moment[:, 1] / (self.info[:, 1] + self._prior[1])
         # consistency residual in the whitened domain, current theta
-        self.residual_white = target - (reg * self.theta[:, None, :]).sum(axis=2)
+        predicted = sensor + (mult * self.theta[:, None, :]).sum(axis=2)
+        self.residual_white += self._a_mult * ((r - predicted) - self.residual_white)
         self.residual += self._a_resid * (self.residual_white - self.residual)
         self.regressor_resid += self._a_resid * (reg - self.regressor_resid)
         self.f_gamma, self.f_delta = g_new, h_new
