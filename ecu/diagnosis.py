@@ -117,7 +117,9 @@ class HypothesisBank:
         self.scores[:] = 1.0
 
     def restart_least_squares(self) -> None:
+        """At a detected onset: restart every fit and compare the explanations afresh."""
         self.engine.restart_least_squares()
+        self.scores[1:] = 1.0
 
     def step(self, r: np.ndarray, z: np.ndarray, u: np.ndarray | None = None,
              confirmed: frozenset[str] = frozenset()) -> Diagnosis:

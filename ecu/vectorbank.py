@@ -78,6 +78,10 @@ class VectorisedReconstruction:
         self.moment[:] = 0.0
         self.target_lpf[:] = 0.0
         self.regressor_lpf[:] = 0.0
+        # the explanations are compared on the new regime only (the fault-free hypothesis,
+        # index 0, keeps its memory: it carries the detection)
+        self.residual_white[1:] = 0.0
+        self.residual[1:] = 0.0
 
     @property
     def excitation(self) -> np.ndarray:
