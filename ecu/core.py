@@ -133,7 +133,8 @@ class EcuCore:
             if self._settling > 0:              # filters still settling: no verdict yet
                 self._settling -= 1
                 diagnosis = self.bank.idle()
-            elif diagnosis.detected and not self._detected:
+            elif diagnosis.detected and not self._detected and \
+                    all(monitor.state is FaultState.OK for monitor in self.monitors.values()):
                 self.bank.restart_least_squares()   # onset: the fits start on the new regime
             self._detected = diagnosis.detected
         self._previous = (out, y, u)
