@@ -1,0 +1,161 @@
+"""Detection quality of the ECU and the baselines on the same plant runs, in a process pool.
+
+Plan (every step seeded):
+
+1. **templates**: one :class:`ecu.core.EcuCore` per period, designed once and deep-copied per run;
+2. **thresholds**: each baseline runs undecided on ``no-fault-60s`` with the *calibration* seeds
+   ``1001 .. 1000 + N`` (disjoint from the evaluation seeds ``1 .. N``); its thresholds are
+   ``1.1 x`` the highest peak of each channel after settling
+   (:func:`benchmarks.baselines.decision.calibrate_thresholds`): not even a ``suspected`` state in
+   any calibration run, so also no confirmed alarm (the ≤ 0.1 / min target), checked out of
+   sample on the evaluation seeds;
+3. **evaluation**: every (period, scenario, seed) is recorded once
+   (:func:`benchmarks.recording.record_plant`) and fed to every method; each trace is scored by
+   :func:`ecu.metrics.score`; ``no-fault-60s`` and ``paper-fig8`` runs also feed the threshold
+   sweep (:mod:`benchmarks.sweep`); one seed at 10 ms of Fig. 8 and Fig. 9-11 keeps its time
+   series for the figures.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from benchmarks.baselines.augmented_kf import AugmentedKalman
+from benchmarks.baselines.decision import calibrate_thresholds, confirm_steps, settle_steps, peak_level
+from benchmarks.baselines.kalman_chi2 import KalmanChi2
+from benchmarks.baselines.paper_eq22 import PaperEq22
+from benchmarks.product import EcuMethod
+from benchmarks.recording import MethodTrace, record_plant, run_method
+from benchmarks.sweep import sweep_fault_free, sweep_faulty
+from ecu.calibration import load_calibration
+from ecu.core import EcuCore
+from ecu.model import FAULT_NAMES
+from sbwsim.lockstep import Trace
+from sbwsim.quality import confirmed_alone_s
+
+BASELINES = {"paper-eq22": PaperEq22, "kalman-chi2": KalmanChi2, "augmented-kf": AugmentedKalman}
+METHODS = ("ecu-smo", *BASELINES)
+CALIBRATION_SCENARIO = "no-fault-60s"
+CALIBRATION_SEED_OFFSET = 1000
+SWEEP_FAULTY = "paper-fig8"
+PLOT_SCENARIOS = ("paper-fig8", "paper-fig9-11")
+PLOT_PERIOD_S, PLOT_SEED = 0.01, 1
+
+
+@dataclasses.dataclass(frozen=True)
+class DetectionPlan:
+    """What to run: scenario names, periods [s], evaluation seeds ``1..seeds``, worker processes."""
+
+    scenarios: tuple[str, ...]
+    periods: tuple[float, ...]
+    seeds: int
+    jobs: int
+    calibration_seeds: int | None = None
+
+    @property
+    def calibration_seed_list(self) -> list[int]:
+        count = self.calibration_seeds or self.seeds
+        return [CALIBRATION_SEED_OFFSET + i for i in range(1, count + 1)]
+
+
+def build_template(period_s: float) -> EcuCore:
+    """The ECU core at ``period_s`` with the shipped calibration."""
+    return EcuCore(load_calibration().with_period(period_s))
+
+
+def calibration_task(period_s: float, seed: int) -> dict[str, list[float]]:
+    """Fault-free peak of every baseline channel on one calibration run."""
+    calibration = load_calibration().with_period(period_s)
+    run = record_plant(CALIBRATION_SCENARIO, period_s, seed)
+    skip = settle_steps(period_s)
+    return {name: peak_level(run_method(klass(calibration), run).channel_statistics, skip).tolist()
+            for name, klass in BASELINES.items()}
+
+
+def evaluation_task(period_s: float, scenario: str, seed: int, template: EcuCore,
+                    thresholds: dict[str, list[float]]) -> list[dict]:
+    """Record one plant run, run every method on it, return one record per method."""
+    calibration = load_calibration().with_period(period_s)
+    run = record_plant(scenario, period_s, seed)
+    methods = [EcuMethod(template=template)]
+    methods += [klass(calibration, np.asarray(thresholds[name])) for name, klass in BASELINES.items()]
+    window, skip = confirm_steps(period_s), settle_steps(period_s)
+    records = []
+    for method in methods:
+        trace = run_method(method, run)
+        record = {"method": method.name, "scenario": run.scenario.name, "source": scenario,
+                  "period_s": period_s, "seed": seed, "noise": any(dataclasses.astuple(run.scenario.noise)),
+                  "metrics": trace.metrics(), "confirmed_alone_s": confirmed_alone_s(_as_trace(trace))}
+        if scenario == CALIBRATION_SCENARIO:
+            record["sweep"] = {"alarms": sweep_fault_free(trace.detection_statistic, window, skip),
+                               "minutes": (run.steps - skip) * period_s / 60.0}
+        elif scenario == SWEEP_FAULTY and run.scenario.faults:
+            start = int(round(min(f.start_s for f in run.scenario.faults) / period_s))
+            delays = sweep_faulty(trace.detection_statistic, window, skip, start, period_s)
+            record["sweep"] = {"delays": [None if math.isinf(d) else d for d in delays]}   # None: never
+        if scenario in PLOT_SCENARIOS and seed == PLOT_SEED and abs(period_s - PLOT_PERIOD_S) < 1e-12:
+            record["series"] = _series(trace)
+        records.append(record)
+    return records
+
+
+def _as_trace(trace: MethodTrace) -> Trace:
+    run = trace.run
+    return Trace(run.scenario, run.period_s, run.time_s, np.zeros((run.steps, 4)), np.zeros((run.steps, 4)),
+                 run.truth, trace.magnitudes, trace.states, trace.candidates)
+
+
+def _series(trace: MethodTrace) -> dict:
+    """Time series for the figures (JSON-ready lists)."""
+    run = trace.run
+    return {"time_s": run.time_s.tolist(),
+            "truth": {name: run.truth[name].tolist() for name in FAULT_NAMES},
+            "reconstructed": {name: trace.magnitudes[name].tolist() for name in FAULT_NAMES},
+            "states": {name: trace.states[name].astype(int).tolist() for name in FAULT_NAMES},
+            "detection_statistic": trace.detection_statistic.tolist()}
+
+
+def run_detection(plan: DetectionPlan, extra_periods: tuple[float, ...] = (),
+                  progress: Callable[[float], None] | None = None) -> dict:
+    """Run the plan; return thresholds, records (per method and run) and the templates.
+
+    ``extra_periods``: further periods to design an ECU template for (the speed benchmarks'
+    1 ms loop), built in the same pool.
+    """
+    periods = tuple(dict.fromkeys((*plan.periods, *extra_periods)))
+    pool = concurrent.futures.ProcessPoolExecutor(max_workers=plan.jobs)
+    try:
+        template_futures = {p: pool.submit(build_template, p) for p in periods}
+        calibration_futures = {(p, s): pool.submit(calibration_task, p, s)
+                               for p in plan.periods for s in plan.calibration_seed_list}
+        total = len(calibration_futures) + len(plan.periods) * len(plan.scenarios) * plan.seeds
+        done = 0
+        levels: dict[tuple[str, float], list] = {}
+        for (period, _), future in calibration_futures.items():
+            for name, level in future.result().items():
+                levels.setdefault((name, period), []).append(np.asarray(level))
+            done += 1
+            if progress is not None:
+                progress(done / total)
+        thresholds = {period: {name: calibrate_thresholds(levels[(name, period)]).tolist() for name in BASELINES}
+                      for period in plan.periods}
+        templates = {p: f.result() for p, f in template_futures.items()}
+        tasks = [(p, sc, s) for p in plan.periods for sc in plan.scenarios for s in range(1, plan.seeds + 1)]
+        futures = {pool.submit(evaluation_task, p, sc, s, templates[p], thresholds[p]): (p, sc, s)
+                   for p, sc, s in tasks}
+        results: dict[tuple, list[dict]] = {}
+        for future in concurrent.futures.as_completed(futures):
+            results[futures[future]] = future.result()
+            done += 1
+            if progress is not None:
+                progress(done / total)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    records = [record for task in tasks for record in results[task]]
+    return {"thresholds": {str(p): t for p, t in thresholds.items()}, "records": records,
+            "calibration_seeds": plan.calibration_seed_list, "templates": templates}
