@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib
-import inspect
 import math
 import shlex
 import sys
@@ -29,6 +27,7 @@ from ecu.calibration import EcuCalibration, load_calibration
 from ecu.core import CoreTuning, EcuCore
 from plant.scenario import load_scenario
 from sbwbus.errors import BusOpenError, ConfigError
+from sbwsim.buslockstep import run_bus_lockstep
 from sbwsim.lockstep import Trace, run_lockstep
 from sbwsim.plots import plot_faults, plot_states
 from sbwsim.traceio import write_metrics_json, write_trace_csv
@@ -135,10 +134,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=seed_value, metavar="N", help="noise seed (default: the scenario's)")
     parser.add_argument("--calibration", type=Path, metavar="FILE", help="ECU calibration TOML")
     bus = parser.add_mutually_exclusive_group()
-    bus.add_argument("--bus", dest="bus", action="store_true",
-                     help="run plant and ECU over a virtual CAN bus (writes DIR/bus.log)")
+    bus.add_argument("--bus", dest="bus", action="store_true", default=True,
+                     help="run the plant and ECU apps over a python-can virtual bus in lockstep, "
+                          "writing DIR/bus.log (default)")
     bus.add_argument("--no-bus", dest="bus", action="store_false",
-                     help="run the pure cores in lockstep without a bus (default)")
+                     help="run the pure cores in lockstep without a bus")
     parser.add_argument("--no-plots", dest="plots", action="store_false", help="skip the PNG plots")
     return parser
 
@@ -163,40 +163,12 @@ def default_out_dir(scenario_name: str, period_s: float) -> Path:
     return Path("out") / f"{scenario_name}-{period_s * 1000:g}ms"
 
 
-def bus_runner() -> Callable[..., Trace]:
-    """Return ``sbwsim.buslockstep.run_bus_lockstep``, imported on demand.
-
-    Raises
-    ------
-    ConfigError
-        The bus runner is not available in this installation.
-    """
-    try:
-        module = importlib.import_module("sbwsim.buslockstep")
-    except ModuleNotFoundError as error:
-        if error.name != "sbwsim.buslockstep":
-            raise
-        raise ConfigError("the bus runner sbwsim.buslockstep is not available in this "
-                          "installation; run without --bus (or with --no-bus)", "<flag --bus>") from None
-    return module.run_bus_lockstep
-
-
 def run(args: argparse.Namespace, scenario, calibration, out_dir: Path,
         progress: StderrProgress | None) -> Trace:
     """Run ``scenario`` with the runner chosen by ``--bus`` / ``--no-bus``."""
     if not args.bus:
         return run_lockstep(scenario, args.period, calibration=calibration, progress=progress)
-    runner = bus_runner()
-    parameters = inspect.signature(runner).parameters
-    extra = {}
-    if calibration is not None:
-        if "calibration" not in parameters:
-            raise ConfigError("--calibration is not supported by the bus runner yet",
-                              "<flag --calibration>")
-        extra["calibration"] = calibration
-    if progress is not None and "progress" in parameters:
-        extra["progress"] = progress
-    return runner(scenario, args.period, out_dir, **extra)
+    return run_bus_lockstep(scenario, args.period, out_dir, calibration=calibration, progress=progress)
 
 
 def summary_line(metrics: dict, out_dir: Path) -> str:

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import io
 import json
-import sys
-import types
 
+import cantools
 import pytest
 
 from ecu.calibration import default_calibration_path
 from ecu.model import FAULT_NAMES
+from sbwbus.dbc import DEFAULT_DBC_PATH
 from sbwsim import cli
 from sbwsim.lockstep import STATE_FIELDS, run_lockstep
 from sbwsim.traceio import STATE_LABELS, read_trace_csv, trace_columns
@@ -23,8 +23,8 @@ FAULT_KEYS = {"target", "start", "end", "detected", "detection_delay_s", "isolat
 
 SCENARIO = """\
 name = "cli-test"
-description = "3 s, yaw-rate sensor step 1-2.5 s, noise-free"
-duration = 3.0
+description = "5 s, yaw-rate sensor step 3.5-4.5 s (after the ECU's 3 s settling), noise-free"
+duration = 5.0
 speed = 7.0
 seed = 1
 
@@ -37,8 +37,8 @@ phases = [0.0, 1.0]
 [[fault]]
 target = "yaw_rate_sensor"
 shape = "step"
-start = 1.0
-end = 2.5
+start = 3.5
+end = 4.5
 amplitude = 0.03
 """
 
@@ -73,9 +73,9 @@ def test_run_writes_trace_metrics_and_plots(scenario_file, tmp_path, capsys):
     for name in FAULT_NAMES:
         assert {f"true_{name}", f"est_{name}", f"state_{name}"} <= set(header)
         assert set(columns[f"state_{name}"]) <= set(STATE_LABELS)
-    assert len(columns["time_s"]) == 300
+    assert len(columns["time_s"]) == 500
     assert float(columns["time_s"][150]) == pytest.approx(1.5)
-    assert float(columns["true_yaw_rate_sensor"][150]) == pytest.approx(0.03)
+    assert float(columns["true_yaw_rate_sensor"][400]) == pytest.approx(0.03)
     assert float(columns["true_yaw_rate_sensor"][50]) == 0.0
     assert all(not cell or set(cell.split("+")) <= set(FAULT_NAMES) for cell in columns["candidates"])
 
@@ -93,7 +93,7 @@ def test_run_writes_trace_metrics_and_plots(scenario_file, tmp_path, capsys):
 
 def test_csv_matches_the_trace(scenario_file, tmp_path):
     out = tmp_path / "run"
-    assert cli.main([str(scenario_file), "--out", str(out), "--no-plots"]) == 0
+    assert cli.main([str(scenario_file), "--no-bus", "--out", str(out), "--no-plots"]) == 0
     columns = read_trace_csv(out / "trace.csv")
     trace = run_lockstep(str(scenario_file))
     assert [float(v) for v in columns["est_yaw_rate_rad_per_s"]] == pytest.approx(
@@ -115,7 +115,7 @@ def test_default_out_dir(scenario_file, tmp_path, monkeypatch, capsys):
 
 @pytest.mark.parametrize("line, replacement, key", [
     ('speed = 7.0', 'speed = 7.0\ncolour = "red"', "colour"),
-    ('duration = 3.0', 'duration = nan', "duration"),
+    ('duration = 5.0', 'duration = nan', "duration"),
     ('speed = 7.0', 'speed = -7.0', "speed"),
 ])
 def test_bad_scenario_file_is_one_line_exit_2(tmp_path, capsys, line, replacement, key):
@@ -153,30 +153,27 @@ def test_period_out_of_observer_range_exit_2(scenario_file, tmp_path, capsys):
     assert "period" in _one_error_line(capsys)
 
 
-def test_bus_runner_missing_exit_2(scenario_file, tmp_path, monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "sbwsim.buslockstep", None)
-    assert cli.main([str(scenario_file), "--bus", "--out", str(tmp_path / "o")]) == 2
-    assert "--bus" in _one_error_line(capsys)
-
-
-def test_bus_runner_is_called_with_out_dir(scenario_file, tmp_path, monkeypatch, capsys):
-    calls = []
-
-    def run_bus_lockstep(scenario, period_s, out_dir, progress=None):
-        calls.append((scenario.seed, period_s, out_dir))
-        (out_dir / "bus.log").write_text("")
-        return run_lockstep(scenario, period_s)
-
-    module = types.ModuleType("sbwsim.buslockstep")
-    module.run_bus_lockstep = run_bus_lockstep
-    monkeypatch.setitem(sys.modules, "sbwsim.buslockstep", module)
+def test_default_runs_plant_and_ecu_over_the_virtual_bus(scenario_file, tmp_path):
+    """The embedded default: bus.log in candump -L format that cantools decodes with the DBC,
+    and the same fault decision as the pure core (--no-bus)."""
     out = tmp_path / "bus"
-    assert cli.main([str(scenario_file), "--bus", "--seed", "7", "--out", str(out), "--no-plots"]) == 0
-    assert calls == [(7, 0.01, out)]
-    assert (out / "bus.log").is_file() and (out / "metrics.json").is_file()
-    assert cli.main([str(scenario_file), "--bus", "--calibration", str(default_calibration_path()),
-                     "--out", str(out)]) == 2
-    assert "--calibration" in capsys.readouterr().err
+    assert cli.main([str(scenario_file), "--seed", "7", "--out", str(out), "--no-plots",
+                     "--calibration", str(default_calibration_path())]) == 0
+    lines = (out / "bus.log").read_text().splitlines()
+    database = cantools.database.load_file(str(DEFAULT_DBC_PATH))
+    names = set()
+    for line in lines[:400]:
+        frame = line.split()[2]
+        frame_id, data = frame.split("#")
+        names.add(database.get_message_by_frame_id(int(frame_id, 16)).name)
+        database.decode_message(int(frame_id, 16), bytes.fromhex(data))
+    assert {"SasSteering", "YrsYawRate", "InsSideslip", "EcuFaultStatus", "EcuParamFault"} <= names
+    bus = json.loads((out / "metrics.json").read_text())
+    assert cli.main([str(scenario_file), "--no-bus", "--seed", "7", "--out", str(tmp_path / "pure"),
+                     "--no-plots"]) == 0
+    pure = json.loads((tmp_path / "pure" / "metrics.json").read_text())
+    assert bus["faults"][0]["detected"] and pure["faults"][0]["detected"]
+    assert abs(bus["faults"][0]["detection_delay_s"] - pure["faults"][0]["detection_delay_s"]) <= 0.02
 
 
 def test_progress_lines_when_not_a_terminal():
