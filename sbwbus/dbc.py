@@ -28,8 +28,10 @@ from cantools.database.errors import Error as CantoolsError
 
 from sbwbus.errors import ConfigError
 
-#: The DBC shipped in the repository (``<repo>/dbc/sbw.dbc``), for an editable install.
-DEFAULT_DBC_PATH = Path(__file__).resolve().parent.parent / "dbc" / "sbw.dbc"
+#: The project's DBC: ``<repo>/dbc/sbw.dbc`` in a checkout or an editable install; a wheel
+#: carries it as package data ``sbwbus/sbw.dbc`` (a symlink to the same file in the repository).
+_REPOSITORY_DBC = Path(__file__).resolve().parent.parent / "dbc" / "sbw.dbc"
+DEFAULT_DBC_PATH = _REPOSITORY_DBC if _REPOSITORY_DBC.is_file() else Path(__file__).parent / "sbw.dbc"
 
 CYCLE_TIME_ATTRIBUTE = "GenMsgCycleTime"
 E2E_DATA_ID_ATTRIBUTE = "E2EDataId"
