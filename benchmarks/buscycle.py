@@ -5,7 +5,8 @@ Sensor frames are recorded once from :class:`plant.app.PlantApp` (E2E-protected,
 ECU: :meth:`ecu.app.EcuApp.tick` = drain the five input frames, receive checks and E2E, the core,
 encode and send the five output frames.
 
-* **cycle**: ``EcuApp.tick`` per period (FakeClock time base, as in ``tests/test_app_*.py``);
+* **cycle**: ``EcuApp.tick`` per period (FakeClock time base, as in ``tests/test_app_*.py``), the
+  ECU and one peer bus (sensors + tester) on the channel; the core's share timed inside it;
 * **latency**: from the return of the ``send`` of the last input frame of a period to the
   return of the tester's ``recv`` that yields ``EcuFaultStatus`` -- one thread, the tester polls
   right after the tick (a second thread would measure the GIL switch interval, 5 ms);
@@ -58,24 +59,43 @@ def record_frames(codec: Codec, period_s: float, ticks: int) -> list[list[can.Me
 
 
 class _Bench:
-    """Sensors, ECU and tester on one fresh virtual channel."""
+    """The ECU and one peer (sensors and tester) on a fresh virtual channel.
+
+    python-can's virtual bus deep-copies every frame once per listener; with a single peer each
+    frame is copied once, the least a virtual channel allows.
+    """
 
     def __init__(self, codec: Codec, core: EcuCore, stats: LoopStats | None = None) -> None:
         channel = f"bench-cycle-{uuid.uuid4().hex}"
-        self.sensors = can.Bus(interface="virtual", channel=channel)
-        self.tester = can.Bus(interface="virtual", channel=channel)
+        self.peer = can.Bus(interface="virtual", channel=channel)
         self.ecu_bus = can.Bus(interface="virtual", channel=channel)
         self.app = EcuApp(self.ecu_bus, codec, core, stats=stats)
         self.status_id = codec["EcuFaultStatus"].frame_id
 
     def drain(self) -> None:
-        for bus in (self.sensors, self.tester):
-            while bus.recv(timeout=0) is not None:
-                pass
+        while self.peer.recv(timeout=0) is not None:
+            pass
 
     def close(self) -> None:
-        for bus in (self.sensors, self.tester, self.ecu_bus):
+        for bus in (self.peer, self.ecu_bus):
             bus.shutdown()
+
+
+def bench_virtual_bus(frames: list[list[can.Message]], repetitions: int) -> dict:
+    """Per frame: one ``send`` on a virtual channel with one listener and its ``recv``."""
+    channel = f"bench-vbus-{uuid.uuid4().hex}"
+    batch = [message for messages in frames[:4] for message in messages]
+    samples = []
+    clock_ns = time.perf_counter_ns
+    with can.Bus(interface="virtual", channel=channel) as sender, \
+            can.Bus(interface="virtual", channel=channel) as receiver:
+        for _ in range(repetitions):
+            begin = clock_ns()
+            for message in batch:
+                sender.send(message)
+                receiver.recv(timeout=0)
+            samples.append((clock_ns() - begin) / len(batch))
+    return dict(sample_statistics(samples), batch=len(batch))
 
 
 def bench_cycle(template: EcuCore, codec: Codec, ticks: int, period_s: float = 0.01) -> list[dict]:
@@ -90,13 +110,13 @@ def bench_cycle(template: EcuCore, codec: Codec, ticks: int, period_s: float = 0
     try:
         for k, batch in enumerate(frames):
             for message in batch:
-                bench.sensors.send(message)
+                bench.peer.send(message)
             sent = clock_ns()
             clock.set(k * period_s)
             bench.app.tick(k, clock.now())
             ticked = clock_ns()
             received = None
-            while (message := bench.tester.recv(timeout=0)) is not None:
+            while (message := bench.peer.recv(timeout=0)) is not None:
                 if received is None and message.arbitration_id == bench.status_id:
                     received = clock_ns()
             bench.drain()
@@ -107,10 +127,13 @@ def bench_cycle(template: EcuCore, codec: Codec, ticks: int, period_s: float = 0
     finally:
         bench.close()
     note = f"{ticks} ticks at {period_s * 1000:g} ms"
+    virtual = bench_virtual_bus(frames, repetitions=max(100, ticks // 5))
     return [result("ECU cycle on virtual bus (EcuApp.tick)", sample_statistics(cycle), target=CYCLE_TARGET,
                    note=note + ": drain 5 frames, E2E, core, encode + send 5"),
             result("ECU cycle minus EcuCore.step (I/O shell)", sample_statistics(shell),
-                   note="python-can virtual bus recv/send, receive checks, E2E, codec"),
+                   note="10 frames through python-can, receive checks, E2E, codec"),
+            result("python-can virtual bus send + recv / frame", virtual,
+                   note="1 listener (one deepcopy per frame): the floor of the shell, x10 frames a cycle"),
             result("latency last input sent -> EcuFaultStatus received", sample_statistics(latency), note=note)]
 
 
@@ -154,7 +177,7 @@ def bench_runner(template: EcuCore, codec: Codec, period_s: float, seconds: floa
     def tick(k: int, t: float) -> None:
         jitter.append((time.monotonic() - (clock.start + k * period_s)) * 1e9)
         for message in frames[k]:
-            bench.sensors.send(message)
+            bench.peer.send(message)
         begin = clock_ns()
         bench.app.tick(k, t)
         execution.append(clock_ns() - begin)

@@ -36,9 +36,11 @@ def reconstruction_figure(series: dict[str, dict], faults: tuple[str, ...], titl
     for axis, fault in zip(axes, faults):
         truth = np.asarray(any_series["truth"][fault])
         for method, data in series.items():
-            axis.plot(time_s, data["reconstructed"][fault], color=COLOURS.get(method), lw=0.9, label=method,
-                      alpha=0.5 if method == "paper-eq22" else 0.9)
-        axis.plot(time_s, truth, color="black", lw=1.6, ls="--", label="truth")
+            noisy = method == "paper-eq22"
+            axis.plot(time_s, data["reconstructed"][fault], color=COLOURS.get(method), lw=0.5 if noisy else 1.2,
+                      alpha=0.35 if noisy else 0.95, zorder=1 if noisy else 3,
+                      label=f"{method} (clipped)" if noisy else method)
+        axis.plot(time_s, truth, color="black", lw=1.4, ls="--", label="truth", zorder=4)
         span = max(float(np.max(np.abs(truth))), 1e-12)
         axis.set_ylim(float(truth.min()) - 0.6 * span, float(truth.max()) + 0.6 * span)
         label, unit = FAULT_AXES[fault]

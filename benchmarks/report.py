@@ -71,7 +71,7 @@ that only avoids confirmed alarms lets `suspected` flicker and makes every delay
 
 **Sweep.** Each method's scalar detection statistic (1 = its operating threshold; the ECU's is the
 fault-free hypothesis score over its `detection_threshold`) is re-thresholded at multipliers
-0.25…4: an alarm is the statistic above the threshold for the 0.5 s confirmation window; FA rate
+10⁻⁴…4 of it: an alarm is the statistic above the threshold for the 0.5 s confirmation window; FA rate
 over the `no-fault-60s` runs, delay from the fault start of `paper-fig8` (isolation plays no part).
 """
 
@@ -89,8 +89,9 @@ def markdown(document: dict, doc_path: Path) -> str:
         f"({'quick' if plan['quick'] else 'full'} run).  Reproduce with that command from the repository "
         "root (`.venv/bin/python -m benchmarks.run` for the full run, `--quick` for the one-minute one).", "",
         f"Machine: {machine['cpu_model']} ({machine['cpu_count']} CPUs), {machine['platform']}, "
-        f"Python {machine['python']}, commit `{commit}`{dirty}.  The machine may be shared: the speed "
-        "medians are robust, the p99 and max values include whatever else ran.", "",
+        f"Python {machine['python']}, commit `{commit}`{dirty}.  Load average before the speed benchmarks: "
+        f"{', '.join(f'{x:g}' for x in machine.get('load_average_before_speed', []))} (other work on a shared "
+        "machine inflates p99 and max values, and the real-time loop's overruns, more than medians).", "",
         f"Detection plan: scenarios {', '.join(plan['scenarios'])}; periods "
         f"{', '.join(f'{p * 1000:g} ms' for p in plan['periods_s'])}; evaluation seeds 1..{plan['seeds']}; "
         f"calibration seeds {plan['calibration_seeds'][0]}..{plan['calibration_seeds'][-1]}; reference noise.", "",

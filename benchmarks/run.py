@@ -76,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarize_detection(records, METHODS, plan.scenarios)
     curves = summarize_sweep([dict(r, **r["sweep"]) for r in records if "alarms" in r.get("sweep", {})],
                              [dict(r, **r["sweep"]) for r in records if "delays" in r.get("sweep", {})])
+    load = os.getloadavg()                       # other work on the machine skews the speed rows
     with tempfile.TemporaryDirectory(prefix="sbw-bench-") as work:
         speed = run_speed(templates, args.quick, Path(work),
                           progress=lambda text: print(f"benchmarks: {text}", file=sys.stderr, flush=True))
@@ -85,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     channels = {name: klass.channels for name, klass in BASELINES.items()} | {"ecu-smo": EcuMethod.channels}
     document = {
         "command": shlex.join(["python", "-m", "benchmarks.run", *argv]),
-        "machine": machine_info(), "wall_time_s": round(time.perf_counter() - started, 1),
+        "machine": dict(machine_info(), load_average_before_speed=[round(x, 2) for x in load]), "wall_time_s": round(time.perf_counter() - started, 1),
         "plan": {"quick": args.quick, "scenarios": list(plan.scenarios), "periods_s": list(plan.periods),
                  "seeds": plan.seeds, "calibration_seeds": plan.calibration_seed_list, "jobs": plan.jobs},
         "methods": METHOD_TEXT, "speed": speed,

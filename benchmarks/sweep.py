@@ -22,8 +22,9 @@ import numpy as np
 
 from sbwsim.quality import quantile
 
-#: Multipliers of the operating threshold swept (1 = as benchmarked).
-MULTIPLIERS = tuple(float(c) for c in np.geomspace(0.25, 4.0, 17))
+#: Multipliers of the operating threshold swept (1 = as benchmarked); down to 1e-4 because the
+#: peak-based threshold of the pointwise eq. (22)/(24) lies orders of magnitude above its noise.
+MULTIPLIERS = tuple(float(c) for c in np.geomspace(1e-4, 4.0, 24))
 
 
 def episodes(above: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -48,9 +48,9 @@ class DebouncedStates:
 
     def update(self, isolated: tuple[str, ...] = (), ambiguous: tuple[str, ...] = ()) -> tuple[int, ...]:
         """One period: ``isolated`` faults indicated as isolated, ``ambiguous`` as not isolable."""
-        self._steps += 1
         if not self.settled:
             isolated = ambiguous = ()
+        self._steps += 1
         self.candidates = tuple(name for name in FAULT_NAMES if name in ambiguous)
         states = []
         for name, monitor in zip(FAULT_NAMES, self._monitors):
