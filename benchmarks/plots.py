@@ -3,7 +3,8 @@
 * reconstruction vs truth per method: Fig. 8 (dC_af) and Fig. 9-11 (f_gamma, dR_s), one seed at
   10 ms; the axis is scaled to the truth (the pointwise eq. 24 leaves it by orders of magnitude);
 * detection delay vs false-alarm rate as the detection threshold is swept
-  (:mod:`benchmarks.sweep`), one panel per period, the operating threshold marked.
+  (:mod:`benchmarks.sweep`), one panel per period, the operating threshold marked; thresholds so
+  low that the alarm never ends are not drawn.
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def sweep_figure(curves: list[dict], path: Path) -> Path:
     axes = figure.subplots(1, len(periods), squeeze=False)[0]
     for axis, period in zip(axes, periods):
         for curve in (c for c in curves if c["period_s"] == period):
-            points = [p for p in curve["points"] if p["false_alarms_per_min"] is not None]
+            points = _unsaturated([p for p in curve["points"] if p["false_alarms_per_min"] is not None])
             fa = np.array([p["false_alarms_per_min"] for p in points])
             delay = np.array([np.nan if p["delay_median_s"] is None else p["delay_median_s"] for p in points])
             colour = COLOURS.get(curve["method"])
@@ -69,14 +70,26 @@ def sweep_figure(curves: list[dict], path: Path) -> Path:
             if operating:
                 i = operating[0]
                 axis.plot(fa[i], delay[i], marker="*", ms=14, color=colour, mec="black")
+        axis.axvline(0.1, color="gray", lw=0.8, ls=":")
         axis.set_xscale("symlog", linthresh=0.1)
+        axis.set_xlim(left=0.0)
         axis.set_xlabel("false alarms per minute (no-fault-60s)")
         axis.set_ylabel("detection delay median [s] (paper-fig8)")
-        axis.set_title(f"{period * 1000:g} ms; star: operating threshold")
+        axis.set_title(f"{period * 1000:g} ms; star: operating threshold; dotted: 0.1 / min", fontsize=10)
         axis.grid(alpha=0.3, which="both")
         axis.legend(fontsize=8)
     figure.tight_layout()
     return _save(figure, path)
+
+
+def _unsaturated(points: list[dict]) -> list[dict]:
+    """Drop the thresholds below the one with the most alarms: there the alarm merges into one
+    long episode per run and its count falls again (kept in the JSON, not drawn)."""
+    if not points:
+        return points
+    ordered = sorted(points, key=lambda p: p["multiplier"])
+    peak = max(range(len(ordered)), key=lambda i: (ordered[i]["false_alarms_per_min"], -i))
+    return ordered[peak:]
 
 
 def draw_all(records: list[dict], curves: list[dict], directory: Path) -> dict[str, str]:

@@ -76,10 +76,12 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarize_detection(records, METHODS, plan.scenarios)
     curves = summarize_sweep([dict(r, **r["sweep"]) for r in records if "alarms" in r.get("sweep", {})],
                              [dict(r, **r["sweep"]) for r in records if "delays" in r.get("sweep", {})])
+    detection_s = time.perf_counter() - started
     load = os.getloadavg()                       # other work on the machine skews the speed rows
     with tempfile.TemporaryDirectory(prefix="sbw-bench-") as work:
         speed = run_speed(templates, args.quick, Path(work),
                           progress=lambda text: print(f"benchmarks: {text}", file=sys.stderr, flush=True))
+    speed_s = time.perf_counter() - started - detection_s
     figures = draw_all(records, curves, args.figures)
     for record in records:
         record.pop("series", None)
@@ -87,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     document = {
         "command": shlex.join(["python", "-m", "benchmarks.run", *argv]),
         "machine": dict(machine_info(), load_average_before_speed=[round(x, 2) for x in load]), "wall_time_s": round(time.perf_counter() - started, 1),
+        "phases_s": {"detection": round(detection_s, 1), "speed": round(speed_s, 1)},
         "plan": {"quick": args.quick, "scenarios": list(plan.scenarios), "periods_s": list(plan.periods),
                  "seeds": plan.seeds, "calibration_seeds": plan.calibration_seed_list, "jobs": plan.jobs},
         "methods": METHOD_TEXT, "speed": speed,

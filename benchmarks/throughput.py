@@ -2,10 +2,13 @@
 
 The log is made by :func:`sbwsim.buslockstep.run_bus_lockstep` (``no-fault-60s`` cut to
 ``seconds``, 10 ms, plant truth on), then replayed through a fresh ECU.  ``replay`` designs its
-own :class:`ecu.core.EcuCore` (noise floor included) and scores the run; to time the ticks alone
+own :class:`ecu.core.EcuCore` (noise floor included) and scores the run; to rate the ticks alone
 the replay is run twice, on the whole log and on its first 10 %, and the rate is the
-difference: ``(ticks_long - ticks_short) / (time_long - time_short)`` (each tick: drain, E2E,
-one observer step and the whole hypothesis bank, encode, write the frames to ``ecu.log``).
+difference ``(ticks_long - ticks_short) / (cpu_long - cpu_short)`` in *process CPU time*
+(``time.process_time``: the replay is single-threaded, and CPU time does not count what other
+processes on a shared machine take; each tick: drain, E2E, one observer step and the whole
+hypothesis bank, encode, write the frames to ``ecu.log``).  The wall-clock rate of the whole
+long replay, design included, is reported beside it.
 """
 
 from __future__ import annotations
@@ -37,17 +40,17 @@ def bench_replay(codec: Codec, work_dir: Path, seconds: float, period_s: float =
     short.write_text("".join(lines[: max(1, len(lines) // 10)]), encoding="ascii")
     timings = []
     for source in (short, full):
-        started = time.perf_counter()
+        wall, cpu = time.perf_counter(), time.process_time()
         outcome = replay(source, Path(work_dir) / f"replay-{source.stem}", codec, calibration)
-        timings.append((outcome, time.perf_counter() - started))
-    (short_out, short_s), (long_out, long_s) = timings
-    ticks = long_out.ticks - short_out.ticks
-    ticking = max(long_s - short_s, 1e-9)
-    rate = ticks / ticking
+        timings.append((outcome, time.perf_counter() - wall, time.process_time() - cpu))
+    (short_out, _, short_cpu), (long_out, long_wall, long_cpu) = timings
+    ticking = max(long_cpu - short_cpu, 1e-9)
+    rate = (long_out.ticks - short_out.ticks) / ticking
     row = {"name": "replay throughput (ecu.replay)", "unit": "steps/s", "median": None, "p99": None,
            "steps_per_s": rate, "frames_per_s": (long_out.frames_read - short_out.frames_read) / ticking,
-           "ticks": long_out.ticks, "frames": long_out.frames_read, "replay_s": long_s, "short_replay_s": short_s,
+           "wall_steps_per_s_incl_design": long_out.ticks / long_wall,
+           "ticks": long_out.ticks, "frames": long_out.frames_read, "replay_wall_s": long_wall,
            "baseline": None, "target": REPLAY_TARGET.describe(), "verdict": REPLAY_TARGET.verdict(rate),
-           "note": f"{seconds:g} s log at {period_s * 1000:g} ms, {long_s:.2f} s incl. design; "
-                   f"rate from the difference to its first 10 %"}
+           "note": f"{seconds:g} s log at {period_s * 1000:g} ms; CPU-time rate of the ticks (long minus "
+                   f"first 10 %); wall incl. design {long_out.ticks / long_wall:,.0f} steps/s"}
     return [row]
