@@ -72,7 +72,7 @@ def sweep_figure(curves: list[dict], path: Path) -> Path:
                 axis.plot(fa[i], delay[i], marker="*", ms=14, color=colour, mec="black")
         axis.axvline(0.1, color="gray", lw=0.8, ls=":")
         axis.set_xscale("symlog", linthresh=0.1)
-        axis.set_xlim(left=0.0)
+        axis.set_xlim(left=-0.03)
         axis.set_xlabel("false alarms per minute (no-fault-60s)")
         axis.set_ylabel("detection delay median [s] (paper-fig8)")
         axis.set_title(f"{period * 1000:g} ms; star: operating threshold; dotted: 0.1 / min", fontsize=10)

@@ -83,8 +83,12 @@ def main(argv: list[str] | None = None) -> int:
                           progress=lambda text: print(f"benchmarks: {text}", file=sys.stderr, flush=True))
     speed_s = time.perf_counter() - started - detection_s
     figures = draw_all(records, curves, args.figures)
-    for record in records:
+    for record in records:                       # the JSON keeps every run's metrics, lists cut to 10
         record.pop("series", None)
+        metrics = record["metrics"]
+        for key in ("false_alarm_events", "not_isolable"):
+            metrics[f"{key}_total"] = len(metrics[key])
+            metrics[key] = metrics[key][:10]
     channels = {name: klass.channels for name, klass in BASELINES.items()} | {"ecu-smo": EcuMethod.channels}
     document = {
         "command": shlex.join(["python", "-m", "benchmarks.run", *argv]),
