@@ -22,6 +22,7 @@ import concurrent.futures
 import dataclasses
 import math
 from collections.abc import Callable
+from types import MappingProxyType
 
 import numpy as np
 
@@ -38,7 +39,8 @@ from ecu.model import FAULT_NAMES
 from sbwsim.lockstep import Trace
 from sbwsim.quality import confirmed_alone_s
 
-BASELINES = {"paper-eq22": PaperEq22, "kalman-chi2": KalmanChi2, "augmented-kf": AugmentedKalman}
+BASELINES = MappingProxyType({"paper-eq22": PaperEq22, "kalman-chi2": KalmanChi2,
+                              "augmented-kf": AugmentedKalman})
 METHODS = ("ecu-smo", *BASELINES)
 CALIBRATION_SCENARIO = "no-fault-60s"
 CALIBRATION_SEED_OFFSET = 1000

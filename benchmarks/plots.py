@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -17,7 +18,8 @@ from matplotlib.figure import Figure
 
 from sbwsim.plots import FAULT_AXES
 
-COLOURS = {"ecu-smo": "tab:blue", "paper-eq22": "tab:red", "kalman-chi2": "tab:orange", "augmented-kf": "tab:green"}
+COLOURS = MappingProxyType({"ecu-smo": "tab:blue", "paper-eq22": "tab:red", "kalman-chi2": "tab:orange",
+                            "augmented-kf": "tab:green"})
 _DPI = 110
 
 

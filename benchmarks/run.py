@@ -17,6 +17,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from types import MappingProxyType
 
 from benchmarks.detection import BASELINES, METHODS, DetectionPlan, run_detection
 from benchmarks.product import EcuMethod
@@ -30,7 +31,7 @@ from sbwsim.quality import DEFAULT_SCENARIOS
 
 QUICK_SCENARIOS = ("yaw-rate-step", "paper-fig8", "paper-fig9-11", "no-fault-60s")
 FULL_SEEDS, QUICK_SEEDS = 20, 2
-METHOD_TEXT = {
+METHOD_TEXT = MappingProxyType({
     "ecu-smo": "the product: `ecu.core.EcuCore` (discrete SMO on the exact ZOH, equivalent-injection "
                "hypothesis bank, windowed least squares, debounced states), shipped calibration",
     "paper-eq22": "the paper as printed: the ECU's SMO gains, raw injection ν, eq. (22) with "
@@ -42,7 +43,7 @@ METHOD_TEXT = {
     "augmented-kf": "EKF with ΔC_af, ΔR_s, f_γ, f_δ as random-walk states (bilinear exact first-order ZOH "
                     "fault effect); detection = |estimate| / σ above its threshold, isolation = the "
                     "significant components",
-}
+})
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -96,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         "phases_s": {"detection": round(detection_s, 1), "speed": round(speed_s, 1)},
         "plan": {"quick": args.quick, "scenarios": list(plan.scenarios), "periods_s": list(plan.periods),
                  "seeds": plan.seeds, "calibration_seeds": plan.calibration_seed_list, "jobs": plan.jobs},
-        "methods": METHOD_TEXT, "speed": speed,
+        "methods": dict(METHOD_TEXT), "speed": speed,
         "detection": {"summary": summary, "thresholds": detection["thresholds"], "channels": channels,
                       "sweep": {"multipliers": list(MULTIPLIERS), "curves": curves}, "runs": records},
         "figures": figures,

@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
+# benchmarks/ is not an installed package (pyproject lists ecu, plant, sbwbus, sbwsim): make the
+# repository root importable also under a bare ``pytest`` or from another directory
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
 import json
 import math
 
