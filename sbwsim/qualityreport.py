@@ -1,0 +1,55 @@
+"""The README's quality section, rendered from ``sbw-quality`` JSON reports (never typed by hand).
+
+``python -m sbwsim.qualityreport out/quality-10ms.json [more.json ...] [--update README.md]``
+merges the reports' summary rows, re-checks the targets of :data:`sbwsim.quality.TARGETS` on
+the merged rows, and prints (or writes between the README's quality markers) the commands,
+commit, machine, the table and the PASS/FAIL/SKIP lines.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from sbwsim.quality import TARGETS, evaluate, format_table, format_verdict
+
+BEGIN = "<!-- quality:begin -->"
+END = "<!-- quality:end -->"
+
+
+def render(paths: list[Path]) -> str:
+    """Markdown for the reports at ``paths``."""
+    documents = [json.loads(path.read_text()) for path in paths]
+    rows = [row for document in documents for row in document["summary"]]
+    lines = ["Measured by:", ""]
+    for path, document in zip(paths, documents):
+        machine = document["machine"]
+        lines.append(f"* `{document['command']}` — {len(document['runs'])} runs in "
+                     f"{document['wall_time_s']:.0f} s on {machine['cpu_count']} CPUs "
+                     f"({machine['platform']}, Python {machine['python']}), commit "
+                     f"`{(document['git_commit'] or 'unknown')[:10]}`, report `{path}`")
+    results = evaluate(TARGETS, rows)
+    lines += ["", "```", format_table(rows), "", *map(format_verdict, results), "```"]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else list(argv)
+    readme = None
+    if "--update" in args:
+        index = args.index("--update")
+        readme = Path(args[index + 1])
+        del args[index:index + 2]
+    text = render([Path(arg) for arg in args])
+    if readme is None:
+        print(text)
+        return 0
+    content = readme.read_text()
+    start = content.index(BEGIN) + len(BEGIN)
+    readme.write_text(content[:start] + "\n" + text + "\n" + content[content.index(END):])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
