@@ -6,7 +6,10 @@ subclass may change:
 
 1. drain every pending frame without blocking (``bus.recv(timeout=0)``, at most
    ``max_frames_per_tick``; the rest waits for the next tick and ``drain_limit_hits`` counts
-   it) into :class:`ecu.inputs.InputReceiver` — E2E, DLC, ID and range checks;
+   it) into :class:`ecu.inputs.InputReceiver` — E2E, DLC, ID and range checks.  A receive
+   error of the bus (SocketCAN reports ``ENETDOWN`` once when the link goes down) ends the
+   drain and is counted in ``rx_errors``; the loop goes on, the inputs time out while nothing
+   arrives and recover by themselves;
 2. build :class:`ecu.core.EcuInputs` (timeouts supervised at ``t``; ``valid=False`` while any
    required input is invalid) and call :meth:`ecu.core.EcuCore.step`;
 3. encode (:class:`ecu.frames.OutputEncoder`) and send the status, magnitude and health frames.
@@ -66,8 +69,9 @@ class EcuApp:
         The receive and transmit state machines.
     last_inputs, last_outputs:
         Of the latest tick.
-    tx_errors, drain_limit_hits:
-        Frames the bus refused to send; ticks that left frames pending.
+    tx_errors, rx_errors, drain_limit_hits:
+        Frames the bus refused to send; receive errors of the bus; ticks that left frames
+        pending.
     """
 
     def __init__(self, bus: can.BusABC, codec: Codec, core: EcuCore,
@@ -82,6 +86,7 @@ class EcuApp:
         self.last_inputs: EcuInputs | None = None
         self.last_outputs: EcuOutputs | None = None
         self.tx_errors = 0
+        self.rx_errors = 0
         self.drain_limit_hits = 0
 
     def tick(self, k: int, t: float) -> EcuOutputs:
@@ -102,7 +107,11 @@ class EcuApp:
         on_frame = self.receiver.on_frame
         limit = self.config.max_frames_per_tick
         for count in range(limit):
-            msg = recv(timeout=0)
+            try:
+                msg = recv(timeout=0)
+            except can.CanError:           # e.g. the link went down: counted, not raised
+                self.rx_errors += 1
+                return count
             if msg is None:
                 return count
             on_frame(msg.arbitration_id, msg.data, t, dlc=msg.dlc,

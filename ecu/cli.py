@@ -125,7 +125,8 @@ def _run(args: list[str], clock: Clock) -> int:
          f"error_frames={counters.error_frames} timeouts={counters.timeouts} "
          f"bad_dlc={counters.bad_dlc} bad_crc={counters.bad_crc} "
          f"counter_errors={counters.counter_errors} unknown_ids={counters.unknown_ids} "
-         f"invalid_values={counters.invalid_values} tx_errors={app.tx_errors}")
+         f"invalid_values={counters.invalid_values} tx_errors={app.tx_errors} "
+         f"rx_errors={app.rx_errors}")
     return 0
 
 
