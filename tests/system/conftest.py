@@ -14,6 +14,10 @@ vcan_guest : function scope
     left running is SIGKILLed and ``vcan0`` is set UP again, so one test
     cannot disturb the next.
 
+vcan_report : session scope
+    ``report(topic, text)``: measured numbers (cycle times, delays, counts) printed in the
+    terminal summary under "vcan measurements".
+
 Every test using these fixtures gets the ``vcan`` marker (``pytest -m vcan``).
 
 Never skipped silently
@@ -51,6 +55,7 @@ if Path(_vm_pkg.__file__).resolve().parent != _REPO / "tests" / "vm":
 SKIP_VARIABLE = "SBW_SKIP_VCAN"
 SKIP_REASON = "SBW_SKIP_VCAN=1 set by the user"
 _STATS_KEY = pytest.StashKey[dict]()
+_REPORT_KEY = pytest.StashKey[list]()
 
 
 def _skip_requested() -> bool:
@@ -115,8 +120,25 @@ def vcan_guest(vcan_vm: VcanVirtualMachine):
     vcan_vm.run(["ip", "link", "set", "vcan0", "up"], timeout=30.0, check=True)
 
 
+@pytest.fixture(scope="session")
+def vcan_report(request: pytest.FixtureRequest):
+    """``report(topic, text)``: a measured number (cycle time, delay, count) printed in the
+    terminal summary under "vcan measurements", so every run states what it saw."""
+    lines = request.config.stash.setdefault(_REPORT_KEY, [])
+
+    def report(topic: str, text: str) -> None:
+        lines.append(f"{topic}: {text}")
+
+    return report
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config: pytest.Config) -> None:
-    """Report VM timings (image, boot) at the end of the run."""
+    """Report VM timings (image, boot) and the measurements of the tests at the end."""
+    lines = config.stash.get(_REPORT_KEY, None)
+    if lines:
+        terminalreporter.write_sep("-", "vcan measurements")
+        for line in lines:
+            terminalreporter.write_line(line)
     stats = config.stash.get(_STATS_KEY, None)
     if not stats:
         return
