@@ -68,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     started = time.perf_counter()
+    machine = machine_info()                     # the commit that runs, before others move HEAD
     plan = plan_for(args.quick, args.jobs, args.seeds)
     progress = StderrProgress("benchmarks: detection", sys.stderr)
     detection = run_detection(plan, extra_periods=(0.01, 0.001), progress=progress)
@@ -93,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     channels = {name: klass.channels for name, klass in BASELINES.items()} | {"ecu-smo": EcuMethod.channels}
     document = {
         "command": shlex.join(["python", "-m", "benchmarks.run", *argv]),
-        "machine": dict(machine_info(), load_average_before_speed=[round(x, 2) for x in load]), "wall_time_s": round(time.perf_counter() - started, 1),
+        "machine": dict(machine, load_average_before_speed=[round(x, 2) for x in load]), "wall_time_s": round(time.perf_counter() - started, 1),
         "phases_s": {"detection": round(detection_s, 1), "speed": round(speed_s, 1)},
         "plan": {"quick": args.quick, "scenarios": list(plan.scenarios), "periods_s": list(plan.periods),
                  "seeds": plan.seeds, "calibration_seeds": plan.calibration_seed_list, "jobs": plan.jobs},

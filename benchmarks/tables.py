@@ -5,7 +5,9 @@ isolation counts as an infinite delay; rmse over the isolated runs only) and add
 
 * ``wrong_runs``: runs in which a fault that was not injected got ``confirmed`` (a false alarm
   of :func:`ecu.metrics.score`, e.g. a misisolation during the fault);
-* ``isolation_rate``: injections whose own fault got ``confirmed`` before its end.
+* ``isolation_rate``: injections whose own fault got ``confirmed`` before its end;
+* ``not_isolable`` (from ``summarize``): runs that reported the fault among the candidates of a
+  not-isolable pattern (the right answer for ``ill-posed-caf-delta-bias``).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from sbwsim.quality import summarize
 
 SPEED_HEAD = ("benchmark", "median", "p99", "unit", "baseline", "base med", "base p99", "target", "verdict", "detail")
 DETECTION_HEAD = ("scenario", "period", "fault", "method", "det_med", "det_p90", "isolated", "rmse_med%",
-                  "FA/min", "wrong")
+                  "FA/min", "wrong", "not_isol")
 
 
 def summarize_detection(records: list[dict], methods: tuple[str, ...], scenarios: tuple[str, ...]) -> list[dict]:
@@ -49,7 +51,8 @@ def detection_cells(row: dict) -> tuple[str, ...]:
             _number(row["detection_median"], missing=never), _number(row["detection_p90"], missing=never),
             f"{row['isolated']}/{row['injections']}" if row["fault"] else "-",
             "-" if rmse is None else (f"{rmse * 100:.1f}" if rmse < 100 else f"{rmse * 100:.2g}"),
-            f"{row['false_alarms_per_min']:.2f}", f"{row['wrong_runs']}/{row['runs']}")
+            f"{row['false_alarms_per_min']:.2f}", f"{row['wrong_runs']}/{row['runs']}",
+            f"{row['not_isolable']}/{row['runs']}")
 
 
 def speed_cells(row: dict) -> tuple[str, ...]:
