@@ -53,7 +53,9 @@ REQUIRED_SIGNALS: Mapping[str, Mapping[str, str]] = MappingProxyType({
     "InsSpeed": {"VehicleSpeed": "speed_m_per_s"},
 })
 ECU_NODE = "SBW_ECU"
-_TIME_EPS_S = 1e-9
+#: Tolerance of the timeout comparison [s]: above the rounding of tick times on an epoch time
+#: base (a replayed log: t0 + k * period, ~1.8e9 s, spacing 2.4e-7 s), far below a period.
+_TIME_EPS_S = 1e-6
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
