@@ -56,6 +56,7 @@ PLANT_ARGV = ["sbw-plant", "--channel", "vcan0", "--scenario", "paper-fig8", "--
 ECU_MESSAGES = ("EcuFaultStatus", "EcuSensorFault", "EcuParamFault", "EcuHealth", "EcuRxErrors")
 PLANT_MESSAGES = INPUTS + ("PlantTruth",)
 E2E_OUTPUTS = ("EcuFaultStatus", "EcuSensorFault", "EcuParamFault")
+TIMEOUT_CYCLES = 3.0                  # the ECU's default (its stderr says "timeout=3.0 cycles")
 CYCLE_TOLERANCE = 0.5                 # median interval within +-50 % (TCG jitter, see module doc)
 #: Above this share of skipped slots a program is not running its period (module doc).
 REALTIME_MAX_SKIPPED = 0.01
@@ -338,6 +339,40 @@ def test_cornering_stiffness_fault_confirmed_then_cleared(fig8, vcan_report):
     assert not problems, "\n".join(problems)
 
 
+def expected_timeout_rises(capture: Capture, ticks: int, cycles: float) -> dict[str, list[int]]:
+    """Per input, the replay ticks at which its Timeout flag must rise, from the capture alone.
+
+    The replay drains a frame stamped ``ts`` in tick ``ceil((ts - t0) / T - 1e-6)``
+    (``ecu/replay.py``); a tick receives before it supervises; an input times out at the first
+    tick more than ``cycles`` periods after its last good frame (after tick 0 before any frame)
+    that brings none (``ecu/inputs.py``).  Every frame of the capture must be good.
+    """
+    t0 = capture.frames[0].timestamp
+    allowed = math.floor(cycles) + 1
+    rises = {}
+    for name in INPUTS:
+        frames = capture.of(name, refresh=False)
+        ks = sorted({max(0, math.ceil((f.timestamp - t0) / PERIOD_S - 1e-6)) for f in frames})
+        rises[name], previous = [], 0
+        for k in ks + [math.inf]:
+            if k > previous + allowed and previous + allowed <= ticks - 1:
+                rises[name].append(previous + allowed)
+            previous = k
+    return rises
+
+
+def replayed_timeout_rises(replayed: Capture, t0: float) -> dict[str, list[int]]:
+    """Per input, the ticks at which the replayed EcuFaultStatus raised its Timeout flag."""
+    rises = {}
+    status = replayed.samples("EcuFaultStatus", refresh=False)
+    for name in INPUTS:
+        flags = [(round((s.timestamp - t0) / PERIOD_S), s.values[f"{name}Timeout"])
+                 for s in status]
+        rises[name] = [k for (_, before), (k, now) in zip([(0, 0)] + flags, flags)
+                       if now and not before]
+    return rises
+
+
 def test_replay_of_the_capture_gives_the_live_decisions(fig8, tmp_path, vcan_report):
     out = tmp_path / "replay"
     command = [str(Path(sys.prefix) / "bin" / "sbw-ecu"), "replay", str(fig8.capture_path),
@@ -355,6 +390,21 @@ def test_replay_of_the_capture_gives_the_live_decisions(fig8, tmp_path, vcan_rep
         assert len(replayed.of(name, refresh=False)) == ticks, name
     for name in E2E_OUTPUTS:
         assert check_e2e_sequence(replayed.of(name, refresh=False), name) == ([], 0)
+    # the real capture's gaps (the plant skips slots in the guest): the replay tolerates
+    # exactly --timeout-cycles periods without a frame, no more, no less
+    for name in INPUTS:
+        e2e, _ = check_e2e_sequence(fig8.capture.of(name, refresh=False), name)
+        assert e2e == [], e2e[:3]
+    assert fig8.plant_summary["tx_errors"] == 0, "plant frames lost: counter jumps"
+    assert f"timeout={TIMEOUT_CYCLES} cycles" in fig8.ecu.stderr()
+    expected = expected_timeout_rises(fig8.capture, ticks, TIMEOUT_CYCLES)
+    got = replayed_timeout_rises(replayed, frames[0].timestamp)
+    wrong = {name: (sorted(set(got[name]) - set(expected[name]))[:5],
+                    sorted(set(expected[name]) - set(got[name]))[:5])
+             for name in INPUTS if got[name] != expected[name]}
+    vcan_report("fig8 replay timeouts", f"{sum(map(len, expected.values()))} input timeouts "
+                f"expected from the capture's gaps, {sum(map(len, got.values()))} replayed")
+    assert not wrong, f"replayed Timeout rises at ticks (unexpected, missing): {wrong}"
     onset, end, delta = fig8.truth_window()
     start, stop = fig8.plant_first, fig8.plant_last
     replay = decisions(replayed, onset, end, delta, start, stop)

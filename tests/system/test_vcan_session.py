@@ -22,6 +22,7 @@ the same time (the two vCPUs run both start-ups side by side)::
   the host (CRC with :func:`sbwbus.e2e.e2e_crc`, counter in the low nibble of byte 1) and
   cross-checked with cantools;  the repeated counter is one ``cangen -n 2`` (two identical
   frames back to back from one process: no race with the input timeout);
+- the link goes down and up twice with the ECU idle (no plant);
 - then the plant runs and the abuse begins.  Timing in the guest is ~20x slower than on a host,
   so the tests check behaviour (flags set, counted, cleared by themselves) with bounded waits
   and derive the timeout bound from the ECU's own rules, which do not depend on its speed.
@@ -66,6 +67,7 @@ CRC_FLOOD = ["cangen", "vcan0", "-g", "0", "-I", "110", "-L", "8", "-D", "r", "-
 #: Random lengths on the steering ID: wrong DLCs.
 DLC_FLOOD = ["cangen", "vcan0", "-g", "0", "-I", "100", "-L", "r", "-D", "r", "-n", "10000"]
 LINK_CYCLES = 3
+IDLE_LINK_CYCLES = 2
 
 
 @dataclasses.dataclass
@@ -243,6 +245,36 @@ def test_crafted_bad_frames_are_counted_in_ecu_rx_errors(session, vcan_guest, vc
                 f"RxUnknownIds = {steps[-1][3]} as predicted")
 
 
+def _link_cycle(session: Session) -> tuple[float, float]:
+    """``ip link set vcan0 down``, 1 s, ``up``: return (up time, delay until the ECU's next
+    EcuFaultStatus)."""
+    vm = session.vm
+    vm.run(["ip", "link", "set", "vcan0", "down"], timeout=30, check=True)
+    vm.run(["sleep", "1"], timeout=30)
+    vm.run(["ip", "link", "set", "vcan0", "up"], timeout=30, check=True)
+    up = guest_time(vm)
+    session.link_cycles += 1
+    session.check_ecu()
+    first = session.capture.wait_for_frame("EcuFaultStatus", since=up, timeout=60,
+                                           what="EcuFaultStatus after the link came up",
+                                           sender=session.ecu)
+    return up, first.timestamp - up
+
+
+def test_link_down_then_up_with_no_plant_is_survived(session, vcan_guest, vcan_report):
+    """The idle ECU mostly sleeps between ticks, so its receive call, not a send, meets the
+    socket's ENETDOWN: before the fix in ecu/app.py it died here about every second cycle."""
+    session.check_ecu()
+    assert session.plant is None
+    base = _latest(session.capture, "EcuHealth")
+    resumed = [_link_cycle(session)[1] for _ in range(IDLE_LINK_CYCLES)]
+    health = _latest(session.capture, "EcuHealth")
+    # nothing to time out again: every input has been timed out since the start
+    assert health["RxTimeouts"] == base["RxTimeouts"]
+    vcan_report("link down/up, no plant", f"{IDLE_LINK_CYCLES} x 1 s survived, "
+                f"EcuFaultStatus resumed {max(resumed):.2f} s after up at worst")
+
+
 def test_floods_are_survived_counted_flagged_and_cleared(fed_session, vcan_guest, vcan_report):
     session = fed_session
     vm, capture = session.vm, session.capture
@@ -308,16 +340,8 @@ def test_link_down_then_up_is_reported_and_survived(fed_session, vcan_guest, vca
     base = _latest(capture, "EcuHealth")["RxTimeouts"]
     resumed = []
     for _ in range(LINK_CYCLES):
-        vm.run(["ip", "link", "set", "vcan0", "down"], timeout=30, check=True)
-        vm.run(["sleep", "1"], timeout=30)
-        vm.run(["ip", "link", "set", "vcan0", "up"], timeout=30, check=True)
-        up = guest_time(vm)
-        session.link_cycles += 1
-        session.check_ecu()
-        first = capture.wait_for_frame("EcuFaultStatus", since=up, timeout=60,
-                                       what="EcuFaultStatus after the link came up",
-                                       sender=session.ecu)
-        resumed.append(first.timestamp - up)
+        up, delay = _link_cycle(session)
+        resumed.append(delay)
     # every input timed out during each 1 s outage: the ECU's report of the lost bus
     timeouts = capture.wait_for_frame("EcuHealth",
                                       lambda v: v["RxTimeouts"] >= base + 5 * LINK_CYCLES,
@@ -342,9 +366,10 @@ def test_plant_killed_times_out_inputs_then_recovers_and_ecu_stops_on_sigterm(
     killed = guest_time(vm)
     session.plant.proc.kill()
     assert session.plant.proc.wait(30) == -signal.SIGKILL
-    capture.wait_for_frame("EcuFaultStatus",
-                           lambda v: all(v[f"{name}Timeout"] for name in INPUTS),
-                           since=killed, timeout=60, what="every input timed out")
+    all_out = capture.wait_for_frame("EcuFaultStatus",
+                                     lambda v: all(v[f"{name}Timeout"] for name in INPUTS),
+                                     since=killed, timeout=60, what="every input timed out",
+                                     sender=ecu)
     status = capture.samples("EcuFaultStatus")
     # tick k drains the last frame; ticks up to k + floor(cycles) are within the timeout; the
     # tick after them flags it.  Frames after the last plant frame: one tick computing while
@@ -369,6 +394,11 @@ def test_plant_killed_times_out_inputs_then_recovers_and_ecu_stops_on_sigterm(
     assert not problems, "\n".join(problems)
 
     restart = session.start_plant("session-plant-2")
+    dead = [s for s in capture.samples("EcuFaultStatus")
+            if all_out.timestamp <= s.timestamp <= restart]
+    assert all(s.values["ObserverStatus"] == OBSERVER_HOLDING
+               and all(s.values[f"{name}Timeout"] for name in INPUTS) for s in dead), \
+        "not holding with every input timed out while the plant was dead"
     cleared = session.fed(since=restart, what="the inputs back after the plant's restart")
     sliding = capture.wait_for_frame(
         "EcuFaultStatus",
