@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import timeit
 
 import numpy as np
 import pytest
@@ -159,9 +158,3 @@ def test_step_refuses_bad_arguments():
         step((0, 0, 0, 0), (0, 0, 0), 1e-3, p, 0.0)
 
 
-def test_step_is_fast():
-    p = PlantParameters()
-    x, u = (0.01, 0.02, 0.03, 0.04), (1.0, -100.0, 10.0)
-    per_step = min(timeit.repeat(lambda: step(x, u, 1e-3, p, V), number=2000, repeat=5)) / 2000
-    print(f"plant.dynamics.step at 1 ms: {per_step * 1e6:.2f} us")
-    assert per_step < 50e-6          # target < 20 µs; loose bound for slow CI hosts

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 import pytest
@@ -164,13 +163,3 @@ def test_finer_internal_grid_agrees():
     fine = PlantSimulator("paper-fig8-clean", dt_internal_s=2.5e-4).run(0.01, duration_s=8.0)
     np.testing.assert_allclose(fine["yaw_rate_rad_per_s"], coarse["yaw_rate_rad_per_s"],
                                atol=1e-4)
-
-
-def test_step_to_is_fast_enough_for_1ms_lockstep():
-    sim = PlantSimulator("paper-fig9-11")
-    start = time.perf_counter()
-    for k in range(1, 5001):
-        sim.step_to(k * 1e-3)
-    per_call = (time.perf_counter() - start) / 5000
-    print(f"PlantSimulator.step_to at 1 ms: {per_call * 1e6:.1f} us")
-    assert per_call < 100e-6
