@@ -12,6 +12,9 @@ import sys
 from typing import Mapping
 
 #: Host variables copied into the guest when set.
+#: The guest's writable scratch directory (a tmpfs on /run; the host's /tmp stays visible).
+GUEST_TMP = "/run/sbw-tmp"
+
 PASSTHROUGH = ("VIRTUAL_ENV", "PYTHONPATH", "PYTHONHASHSEED", "TZ", "LANG")
 #: Host variables with these prefixes are copied too (product configuration).
 PASSTHROUGH_PREFIXES = ("SBW_",)
@@ -64,13 +67,13 @@ def guest_environment(share: str, extra: Mapping[str, str] | None = None) -> dic
         env["VIRTUAL_ENV"] = sys.prefix
     env.update({
         "PATH": guest_path(),
-        "HOME": "/tmp",
-        "TMPDIR": "/tmp",
+        "HOME": GUEST_TMP,
+        "TMPDIR": GUEST_TMP,
         "LANG": env.get("LANG", "C.UTF-8"),
         "PYTHONDONTWRITEBYTECODE": "1",
         "PYTHONUNBUFFERED": "1",
         "MPLBACKEND": "Agg",
-        "MPLCONFIGDIR": "/tmp/matplotlib",
+        "MPLCONFIGDIR": GUEST_TMP + "/matplotlib",
         "SBW_VCAN_GUEST": "1",
         "SBW_VCAN_SHARE": share,
     })

@@ -2,7 +2,7 @@
 # /init of the sbw vcan test VM; packed into the initramfs by tests/vm/initramfs.py.
 #
 # Loads virtio/9p/CAN modules, mounts the host's / (9p tag host0, read-only) as
-# the new root, creates vcan0, mounts proc/sys/dev/tmpfs inside it, mounts the
+# the new root, creates vcan0, mounts proc/sys/dev and a tmpfs on /run inside it, mounts the
 # writable share (9p tag sbwshare) at the same absolute path as on the host
 # (kernel argument sbw_share=PATH), then chroots and runs PATH/boot.sh, which
 # the host writes (it execs the guest agent). When that returns: poweroff.
@@ -45,8 +45,11 @@ mount -t devtmpfs devtmpfs "$R/dev" || fail "mount $R/dev"
 mkdir -p "$R/dev/shm" "$R/dev/pts"
 mount -t tmpfs -o mode=1777 tmpfs "$R/dev/shm" || fail "mount $R/dev/shm"
 mount -t devpts devpts "$R/dev/pts" || fail "mount $R/dev/pts"
-mount -t tmpfs -o mode=1777 tmpfs "$R/tmp" || fail "mount tmpfs on $R/tmp"
-if [ -d "$R/run" ]; then mount -t tmpfs -o mode=755 tmpfs "$R/run" || fail "mount $R/run"; fi
+# The host's /tmp stays visible (read-only): the checkout and its venv may live there (CI
+# clones into a temporary folder).  The guest's scratch space is a tmpfs on /run instead.
+[ -d "$R/run" ] || fail "$R/run missing: no mount point for the guest tmpfs"
+mount -t tmpfs -o mode=755 tmpfs "$R/run" || fail "mount $R/run"
+mkdir -p "$R/run/sbw-tmp" && chmod 1777 "$R/run/sbw-tmp" || fail "mkdir $R/run/sbw-tmp"
 mkdir -p "$R$share" || fail "mkdir $share"
 mount -t 9p -o "trans=virtio,version=9p2000.L,msize=$msize" sbwshare "$R$share" \
     || fail "mount writable share (9p tag sbwshare) at $share"

@@ -24,7 +24,7 @@ from typing import Callable, Mapping, Sequence
 
 from .channel import AgentChannel
 from .errors import GuestCommandError, GuestDiedError, GuestTimeoutError, VmError
-from .guest_env import guest_environment, guest_path
+from .guest_env import GUEST_TMP, guest_environment, guest_path
 from .image import VmImage, ensure_image
 from .process import CommandResult, GuestProcess, describe
 from .qemu import AGENT_PORT_NAME, QemuConfig, QemuProcess, qemu_argv
@@ -140,7 +140,7 @@ class VcanVirtualMachine:
         python = shlex.quote(sys.executable)
         agent = shlex.quote(str(AGENT_SCRIPT))
         return ("#!/bin/sh\n# written by tests/vm/machine.py; run by the initramfs /init\n"
-                f"export PATH={shlex.quote(guest_path())} HOME=/tmp TMPDIR=/tmp\n"
+                f"export PATH={shlex.quote(guest_path())} HOME={GUEST_TMP} TMPDIR={GUEST_TMP}\n"
                 "cd /\n"
                 f"exec {python} -I -S {agent} --port-name {AGENT_PORT_NAME}\n")
 
