@@ -50,7 +50,7 @@ def machine_info() -> dict:
 
 def write_json(document: dict, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(document, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    path.write_text(json.dumps(document, separators=(",", ":"), allow_nan=False) + "\n", encoding="utf-8")
 
 
 def _relative(path: str, base: Path) -> str:
@@ -65,8 +65,8 @@ and seed, exactly as `sbwsim.lockstep.run_lockstep` samples them) and every trac
 whose fault got `confirmed` before its end; *rmse* = RMS of (reconstructed − true) from the
 isolation to the end over the peak |true| (median over isolated runs); *FA/min* = confirmations of
 faults that were not active, per minute (mean over runs); *wrong* = runs with at least one such
-confirmation (a misisolation during a fault counts); *not_isol* = runs that reported the fault
-as part of a not-isolable pattern.  Baseline states go through the ECU's own
+confirmation (a misisolation during a fault counts); *not_isol* = runs that at least once named the fault
+among the candidates of a not-isolable report (transient ones at a fault onset included).  Baseline states go through the ECU's own
 `FaultMonitor` (suspected at once, confirmed after 0.5 s, 3 s settling).
 
 **Baseline thresholds.** Calibrated on `no-fault-60s` with seeds disjoint from the evaluation
@@ -118,6 +118,10 @@ def markdown(document: dict, doc_path: Path) -> str:
         lines += [f"![{titles.get(name, name)}]({_relative(path, base)})", ""]
     lines += ["## Methods", "", *[f"* **{name}**: {text}" for name, text in document["methods"].items()], ""]
     return "\n".join(lines)
+
+
+def read_json(path: Path) -> dict:
+    return json.loads(path.read_text(encoding="utf-8"))
 
 
 def write_markdown(document: dict, path: Path) -> None:

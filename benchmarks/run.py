@@ -1,11 +1,12 @@
-"""``python -m benchmarks.run [--quick] [--jobs N] [--out PATH] [--doc PATH] [--figures DIR]``.
+"""``python -m benchmarks.run [--quick] [--jobs N] [--out PATH] [--doc PATH] [--figures DIR] [--render-only]``.
 
 Runs the detection-quality comparison (the ECU and three baselines on the same plant runs, in a
 process pool), then the speed benchmarks on the otherwise idle process, prints both tables and
 writes ``benchmarks/results.json``, ``docs/benchmarks.md`` and the PNG figures.  ``--quick``
 (about a minute): 2 seeds of yaw-rate-step, paper-fig8, paper-fig9-11 and no-fault-60s at 10 ms,
 2 s real-time loops, a 20 s replay log and 1 simulated minute of RSS.  Exit 0 even when targets
-fail (they are printed, not enforced); 2 on a bad flag.
+fail (they are printed, not enforced); 2 on a bad flag.  ``--render-only`` rewrites the page
+from an existing ``--out`` (after a change of the page layout) without running anything.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from types import MappingProxyType
 from benchmarks.detection import BASELINES, METHODS, DetectionPlan, run_detection
 from benchmarks.product import EcuMethod
 from benchmarks.plots import draw_all
-from benchmarks.report import ROOT, console, machine_info, write_json, write_markdown
+from benchmarks.report import ROOT, console, machine_info, read_json, write_json, write_markdown
 from benchmarks.speed import run_speed
 from benchmarks.sweep import MULTIPLIERS, summarize_sweep
 from benchmarks.tables import summarize_detection
@@ -55,6 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results.json", metavar="PATH")
     parser.add_argument("--doc", type=Path, default=ROOT / "docs" / "benchmarks.md", metavar="PATH")
     parser.add_argument("--figures", type=Path, default=ROOT / "docs" / "figures", metavar="DIR")
+    parser.add_argument("--render-only", action="store_true",
+                        help="run nothing: rewrite --doc and print the tables from an existing --out")
     return parser
 
 
@@ -67,6 +70,15 @@ def plan_for(quick: bool, jobs: int, seeds: int | None) -> DetectionPlan:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    if args.render_only:
+        try:
+            document = read_json(args.out)
+        except (OSError, ValueError) as error:
+            print(f"benchmarks: --out = {str(args.out)!r}: cannot read: {error}", file=sys.stderr)
+            return 2
+        write_markdown(document, args.doc)
+        print(console(document))
+        return 0
     started = time.perf_counter()
     machine = machine_info()                     # the commit that runs, before others move HEAD
     plan = plan_for(args.quick, args.jobs, args.seeds)

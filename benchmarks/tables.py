@@ -6,8 +6,9 @@ isolation counts as an infinite delay; rmse over the isolated runs only) and add
 * ``wrong_runs``: runs in which a fault that was not injected got ``confirmed`` (a false alarm
   of :func:`ecu.metrics.score`, e.g. a misisolation during the fault);
 * ``isolation_rate``: injections whose own fault got ``confirmed`` before its end;
-* ``not_isolable`` (from ``summarize``): runs that reported the fault among the candidates of a
-  not-isolable pattern (the right answer for ``ill-posed-caf-delta-bias``).
+* ``not_isolable`` (from ``summarize``): runs that at least once reported the fault among the
+  candidates of a not-isolable pattern, transient ones at an onset included (the right answer,
+  held, for ``ill-posed-caf-delta-bias``).
 """
 
 from __future__ import annotations

@@ -180,3 +180,13 @@ def test_machine_info_fields():
     info = machine_info()
     assert set(info) >= {"platform", "cpu_model", "cpu_count", "python", "git_commit"}
     assert cpu_model() is None or isinstance(cpu_model(), str)
+
+
+def test_render_only_rewrites_the_page_from_the_json(tmp_path, records, capsys):
+    from benchmarks.run import main
+    document = _document(tmp_path, records)
+    out, doc = tmp_path / "results.json", tmp_path / "docs" / "benchmarks.md"
+    write_json(document, out)
+    assert main(["--render-only", "--out", str(out), "--doc", str(doc)]) == 0
+    assert "## Detection quality" in doc.read_text() and "DETECTION QUALITY" in capsys.readouterr().out
+    assert main(["--render-only", "--out", str(tmp_path / "missing.json"), "--doc", str(doc)]) == 2
