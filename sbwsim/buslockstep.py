@@ -11,8 +11,9 @@ by one :class:`sbwbus.runner.PeriodicRunner` on a :class:`sbwbus.clock.FakeClock
    writes it to ``bus.log`` in candump ``-L`` format (``cantools decode dbc/sbw.dbc`` reads it),
    time-stamped with the fake clock, channel name ``vcan0``.
 
-The bus is ``interface="virtual"`` on a channel name unique to the run (never
-``udp_multicast``), so concurrent runs in one process never see each other's frames.
+The bus is python-can's in-process ``interface="virtual"`` on a channel name unique to the run
+(no network interface of any kind), so concurrent runs in one process never see each other's
+frames.
 """
 
 from __future__ import annotations
