@@ -28,6 +28,7 @@ import can
 from ecu.core import EcuCore, EcuInputs, EcuOutputs
 from ecu.frames import OutputEncoder
 from ecu.inputs import InputReceiver, RxConfig
+from sbwbus.bus import send_nonblocking
 from sbwbus.codec import Codec
 from sbwbus.errors import ConfigError
 from sbwbus.runner import LoopStats
@@ -122,9 +123,5 @@ class EcuApp:
 
     def _send(self, frame_id: int, data: bytes, t: float) -> None:
         """Send one frame without blocking; a refused frame is counted, not raised."""
-        message = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False,
-                              is_rx=False, timestamp=t)
-        try:
-            self.bus.send(message, timeout=0)
-        except can.CanError:
+        if not send_nonblocking(self.bus, frame_id, data, t):
             self.tx_errors += 1

@@ -33,12 +33,12 @@ from ecu.frames import OUTPUT_MESSAGES
 from ecu.inputs import ECU_NODE, REQUIRED_SIGNALS, RxConfig
 from ecu.replay import check_log, replay
 from sbwbus.bus import (OneLineArgumentParser, bus_config_from_namespace, describe_bus_config,
-                        open_bus, positive_seconds, resolve_bus_config)
+                        exit_status, open_bus, positive_seconds, resolve_bus_config)
 from sbwbus.busload import bus_load, check_bus_load, frame_rates
 from sbwbus.clock import Clock, MonotonicClock
 from sbwbus.codec import Codec, load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH
-from sbwbus.errors import BusOpenError, ConfigError
+from sbwbus.errors import ConfigError
 from sbwbus.runner import LoopStats, PeriodicRunner, stop_on_signals
 
 PROG = "sbw-ecu"
@@ -47,16 +47,9 @@ PROG = "sbw-ecu"
 def main(argv: Sequence[str] | None = None, *, clock: Clock | None = None) -> int:
     """Run ``sbw-ecu``; return the exit status.  ``clock`` is for tests (default real time)."""
     args = list(sys.argv[1:] if argv is None else argv)
-    try:
-        if args and args[0] == "replay":
-            return _replay(args[1:])
-        return _run(args, clock or MonotonicClock())
-    except ConfigError as error:
-        _say(f"error: {error}")
-        return 2
-    except BusOpenError as error:
-        _say(f"error: {error}")
-        return 3
+    if args and args[0] == "replay":
+        return exit_status(lambda: _replay(args[1:]), PROG)
+    return exit_status(lambda: _run(args, clock or MonotonicClock()), PROG)
 
 
 def _common_arguments(parser: argparse.ArgumentParser) -> None:

@@ -23,6 +23,7 @@ from types import MappingProxyType
 import can
 
 from plant.simulator import PlantSample, PlantSimulator
+from sbwbus.bus import send_nonblocking
 from sbwbus.codec import Codec, MessageCodec
 from sbwbus.e2e import E2EProtector
 from sbwbus.errors import ConfigError
@@ -134,9 +135,5 @@ class PlantApp:
 
     def _send(self, frame_id: int, data: bytes, t: float) -> None:
         """Send one frame without blocking; a refused frame is counted, not raised."""
-        message = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False,
-                              is_rx=False, timestamp=t)
-        try:
-            self.bus.send(message, timeout=0)
-        except can.CanError:
+        if not send_nonblocking(self.bus, frame_id, data, t):
             self.tx_errors += 1

@@ -24,12 +24,11 @@ from plant.app import PLANT_NODES, PlantApp, plant_requirements
 from plant.scenario import load_scenario
 from plant.simulator import PlantSimulator
 from sbwbus.bus import (OneLineArgumentParser, bus_config_from_namespace, describe_bus_config,
-                        open_bus, positive_seconds, resolve_bus_config)
+                        exit_status, open_bus, positive_seconds, resolve_bus_config)
 from sbwbus.busload import bus_load, check_bus_load, frame_rates
 from sbwbus.clock import Clock, MonotonicClock
 from sbwbus.codec import load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH
-from sbwbus.errors import BusOpenError, ConfigError
 from sbwbus.runner import LoopStats, PeriodicRunner, stop_on_signals
 
 PROG = "sbw-plant"
@@ -38,14 +37,7 @@ PROG = "sbw-plant"
 def main(argv: Sequence[str] | None = None, *, clock: Clock | None = None) -> int:
     """Run ``sbw-plant``; return the exit status.  ``clock`` is for tests (default real time)."""
     args = list(sys.argv[1:] if argv is None else argv)
-    try:
-        return _run(args, clock or MonotonicClock())
-    except ConfigError as error:
-        _say(f"error: {error}")
-        return 2
-    except BusOpenError as error:
-        _say(f"error: {error}")
-        return 3
+    return exit_status(lambda: _run(args, clock or MonotonicClock()), PROG)
 
 
 def _seed(text: str) -> int:

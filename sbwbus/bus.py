@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import argparse
 import configparser
-from collections.abc import Mapping
+import sys
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import can
@@ -138,6 +139,34 @@ def open_bus(config: Mapping[str, Any]) -> can.BusABC:
             f"cannot open CAN bus interface={config.get('interface')} "
             f"channel={config.get('channel')}: {_one_line(error)}"
         ) from error
+
+
+def send_nonblocking(bus: can.BusABC, frame_id: int, data: bytes, t: float) -> bool:
+    """Send one standard-ID frame without blocking; return False (never raise) if refused.
+
+    Shared by the plant and the ECU: a full transmit queue or a link that is down is a counted
+    event of the periodic loop, not an exception.
+    """
+    message = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False,
+                          is_rx=False, timestamp=t)
+    try:
+        bus.send(message, timeout=0)
+    except can.CanError:
+        return False
+    return True
+
+
+def exit_status(run: Callable[[], int], prog: str) -> int:
+    """Run a CLI body; map :class:`ConfigError` to exit 2 and :class:`BusOpenError` to exit 3,
+    each with one line ``prog: error: ...`` on stderr."""
+    try:
+        return run()
+    except ConfigError as error:
+        message, status = error, 2
+    except BusOpenError as error:
+        message, status = error, 3
+    print(f"{prog}: {' '.join(f'error: {message}'.split())}", file=sys.stderr)
+    return status
 
 
 def _one_line(error: BaseException) -> str:
