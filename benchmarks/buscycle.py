@@ -25,7 +25,7 @@ import uuid
 import can
 
 from ecu.app import EcuApp
-from ecu.core import EcuCore
+from ecu.fdi.core import EcuCore
 from plant.app import PlantApp
 from plant.simulator import PlantSimulator
 from sbwbus.clock import FakeClock, MonotonicClock

@@ -2,7 +2,7 @@
 
 Plan (every step seeded):
 
-1. **templates**: one :class:`ecu.core.EcuCore` per period, designed once and deep-copied per run;
+1. **templates**: one :class:`ecu.fdi.core.EcuCore` per period, designed once and deep-copied per run;
 2. **thresholds**: each baseline runs undecided on ``no-fault-60s`` with the *calibration* seeds
    ``1001 .. 1000 + N`` (disjoint from the evaluation seeds ``1 .. N``); its thresholds are
    ``1.1 x`` the highest peak of each channel after settling
@@ -34,8 +34,8 @@ from benchmarks.product import EcuMethod
 from benchmarks.recording import MethodTrace, record_plant, run_method
 from benchmarks.sweep import sweep_fault_free, sweep_faulty
 from ecu.calibration import load_calibration
-from ecu.core import EcuCore
-from ecu.model import FAULT_NAMES
+from ecu.fdi.core import EcuCore
+from ecu.fdi.model import FAULT_NAMES
 from sbwsim.lockstep import Trace
 from sbwsim.quality import confirmed_alone_s
 

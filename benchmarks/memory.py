@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from ecu.calibration import load_calibration
-from ecu.core import EcuCore, EcuInputs
+from ecu.fdi.core import EcuCore, EcuInputs
 from plant.scenario import load_scenario
 from plant.simulator import PlantSimulator
 

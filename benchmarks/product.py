@@ -1,12 +1,12 @@
 """The product under test behind the baselines' interface: ``EcuCore`` as a method.
 
-``step(y, torque, speed) -> (states, magnitudes)`` builds :class:`ecu.core.EcuInputs` (always
+``step(y, torque, speed) -> (states, magnitudes)`` builds :class:`ecu.fdi.core.EcuInputs` (always
 valid: the benchmark scenarios keep the INS sideslip valid) and calls
-:meth:`ecu.core.EcuCore.step`.  Fed from a :class:`benchmarks.recording.PlantRun`, it makes the
+:meth:`ecu.fdi.core.EcuCore.step`.  Fed from a :class:`benchmarks.recording.PlantRun`, it makes the
 same decisions as :func:`sbwsim.lockstep.run_lockstep` on that scenario and seed.
 
 Its detection statistic for the threshold sweep is the fault-free hypothesis score ``S_empty``
-of :class:`ecu.diagnosis.HypothesisBank` over ``detection_threshold`` (detection is
+of :class:`ecu.fdi.diagnosis.HypothesisBank` over ``detection_threshold`` (detection is
 ``S_empty > detection_threshold``).
 """
 
@@ -17,8 +17,8 @@ import copy
 import numpy as np
 
 from ecu.calibration import EcuCalibration
-from ecu.core import CoreTuning, EcuCore, EcuInputs
-from ecu.model import FAULT_NAMES
+from ecu.fdi.core import CoreTuning, EcuCore, EcuInputs
+from ecu.fdi.model import FAULT_NAMES
 
 
 class EcuMethod:

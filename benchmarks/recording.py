@@ -13,7 +13,7 @@ import dataclasses
 import numpy as np
 
 from ecu.metrics import FaultInterval, score
-from ecu.model import FAULT_NAMES
+from ecu.fdi.model import FAULT_NAMES
 from plant.scenario import Scenario, load_scenario
 from plant.simulator import PlantSimulator
 from sbwsim.lockstep import TRUTH_FIELDS
@@ -35,7 +35,7 @@ class PlantRun:
     valid : (n,) bool ndarray
         The INS sideslip validity.
     truth : dict of str to (n,) ndarray
-        Injected fault per :data:`~ecu.model.FAULT_NAMES` name.
+        Injected fault per :data:`~ecu.fdi.model.FAULT_NAMES` name.
     """
 
     scenario: Scenario

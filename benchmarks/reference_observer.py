@@ -1,6 +1,6 @@
 """Straightforward numpy reference of one sliding mode observer step (the product must agree).
 
-Same equations as :mod:`ecu.observer`, written plainly and with its own discretisation:
+Same equations as :mod:`ecu.fdi.observer`, written plainly and with its own discretisation:
 
     e[k]   = y[k] - C z[k]                                  output error (C = I)
     v[k]   = e[k] / (||e[k]||_2 + delta)                    eq. (21), unit-vector form, v / rho
@@ -11,7 +11,7 @@ Same equations as :mod:`ecu.observer`, written plainly and with its own discreti
 
     expm( [[A, B, I], [0, 0, 0], [0, 0, 0]] T_s ) = [[Phi, Gamma, T_s Psi], [0, I, 0], [0, 0, I]]
 
-(independent of :meth:`ecu.model.SbwModel.discretize`, which exponentiates ``[[A, I], [0, 0]]``).
+(independent of :meth:`ecu.fdi.model.SbwModel.discretize`, which exponentiates ``[[A, I], [0, 0]]``).
 The gains ``L``, ``lambda``, ``rho`` and ``delta`` are taken from the design under test.
 """
 
@@ -22,12 +22,12 @@ import dataclasses
 import numpy as np
 import scipy.linalg
 
-from ecu.observer import ObserverDesign
+from ecu.fdi.observer import ObserverDesign
 
 
 @dataclasses.dataclass(frozen=True)
 class ReferenceStep:
-    """Result of one reference step (same meaning as :class:`ecu.observer.ObserverOutput`)."""
+    """Result of one reference step (same meaning as :class:`ecu.fdi.observer.ObserverOutput`)."""
 
     z_next: np.ndarray
     injection: np.ndarray

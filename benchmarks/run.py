@@ -33,7 +33,7 @@ from sbwsim.quality import DEFAULT_SCENARIOS
 QUICK_SCENARIOS = ("yaw-rate-step", "paper-fig8", "paper-fig9-11", "no-fault-60s")
 FULL_SEEDS, QUICK_SEEDS = 20, 2
 METHOD_TEXT = MappingProxyType({
-    "ecu-smo": "the product: `ecu.core.EcuCore` (discrete SMO on the exact ZOH, equivalent-injection "
+    "ecu-smo": "the product: `ecu.fdi.core.EcuCore` (discrete SMO on the exact ZOH, equivalent-injection "
                "hypothesis bank, windowed least squares, debounced states), shipped calibration",
     "paper-eq22": "the paper as printed: the ECU's SMO gains, raw injection ν, eq. (22) with "
                   "M* = [M_m, L M_s], eq. (24) pointwise division (δ_f = 1e-3); detection = a reconstructed "

@@ -4,9 +4,9 @@
   messages, ``encode_protected`` / ``encode`` of the five ECU output messages) against cantools'
   default ``db.decode_message(frame_id, data)`` / ``db.encode_message(frame_id, dict)`` on the
   same frames;
-* one observer step: :meth:`ecu.observer.SlidingModeObserver.step` against the numpy reference
+* one observer step: :meth:`ecu.fdi.observer.SlidingModeObserver.step` against the numpy reference
   (:class:`benchmarks.reference_observer.ReferenceObserver`) on the same random inputs;
-* one :meth:`ecu.core.EcuCore.step` on a recorded noisy Fig. 9-11 run (both faults active half
+* one :meth:`ecu.fdi.core.EcuCore.step` on a recorded noisy Fig. 9-11 run (both faults active half
   of the time), every step timed after the 3 s settling; the baselines' steps on the same stream.
 
 Then :mod:`benchmarks.buscycle` (virtual bus, runner), :mod:`benchmarks.throughput` (replay) and
@@ -29,7 +29,7 @@ from benchmarks.reference_observer import ReferenceObserver
 from benchmarks.throughput import bench_replay
 from benchmarks.timing import Target, result, time_calls, time_each
 from ecu.calibration import load_calibration
-from ecu.core import EcuCore, EcuInputs
+from ecu.fdi.core import EcuCore, EcuInputs
 from ecu.inputs import ECU_NODE, REQUIRED_SIGNALS
 from sbwbus.codec import Codec, load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH

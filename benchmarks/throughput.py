@@ -2,7 +2,7 @@
 
 The log is made by :func:`sbwsim.buslockstep.run_bus_lockstep` (``no-fault-60s`` cut to
 ``seconds``, 10 ms, plant truth on), then replayed through a fresh ECU.  ``replay`` designs its
-own :class:`ecu.core.EcuCore` (noise floor included) and scores the run; to rate the ticks alone
+own :class:`ecu.fdi.core.EcuCore` (noise floor included) and scores the run; to rate the ticks alone
 the replay is run twice, on the whole log and on its first 10 %, and the rate is the
 difference ``(ticks_long - ticks_short) / (cpu_long - cpu_short)`` in *process CPU time*
 (``time.process_time``: the replay is single-threaded, and CPU time does not count what other

@@ -10,8 +10,8 @@ subclass may change:
    error of the bus (SocketCAN reports ``ENETDOWN`` once when the link goes down) ends the
    drain and is counted in ``rx_errors``; the loop goes on, the inputs time out while nothing
    arrives and recover by themselves;
-2. build :class:`ecu.core.EcuInputs` (timeouts supervised at ``t``; ``valid=False`` while any
-   required input is invalid) and call :meth:`ecu.core.EcuCore.step`;
+2. build :class:`ecu.fdi.core.EcuInputs` (timeouts supervised at ``t``; ``valid=False`` while any
+   required input is invalid) and call :meth:`ecu.fdi.core.EcuCore.step`;
 3. encode (:class:`ecu.frames.OutputEncoder`) and send the status, magnitude and health frames.
 
 The app reads no clock: ``t`` is the tick time on the caller's time base (real time, lockstep
@@ -25,7 +25,7 @@ import dataclasses
 
 import can
 
-from ecu.core import EcuCore, EcuInputs, EcuOutputs
+from ecu.fdi.core import EcuCore, EcuInputs, EcuOutputs
 from ecu.frames import OutputEncoder
 from ecu.inputs import InputReceiver, RxConfig
 from sbwbus.bus import send_nonblocking

@@ -28,7 +28,7 @@ import can.cli
 
 from ecu.app import EcuApp, EcuAppConfig
 from ecu.calibration import EcuCalibration, load_calibration
-from ecu.core import EcuCore
+from ecu.fdi.core import EcuCore
 from ecu.frames import OUTPUT_MESSAGES
 from ecu.inputs import ECU_NODE, REQUIRED_SIGNALS, RxConfig
 from ecu.replay import check_log, replay

@@ -20,9 +20,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from types import MappingProxyType
 
-from ecu.core import EcuOutputs
+from ecu.fdi.core import EcuOutputs
 from ecu.inputs import InputReceiver
-from ecu.model import FAULT_NAMES
+from ecu.fdi.model import FAULT_NAMES
 from sbwbus.codec import Codec, MessageCodec
 from sbwbus.e2e import E2EProtector
 from sbwbus.errors import ConfigError

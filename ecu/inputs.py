@@ -39,7 +39,7 @@ import math
 from collections.abc import Mapping
 from types import MappingProxyType
 
-from ecu.core import EcuInputs
+from ecu.fdi.core import EcuInputs
 from sbwbus.codec import Codec, MessageCodec
 from sbwbus.e2e import COUNTER_MAX, DEFAULT_MAX_DELTA_COUNTER, E2EChecker, E2EStatus
 from sbwbus.errors import ConfigError

@@ -19,8 +19,8 @@ import math
 
 import numpy as np
 
-from ecu.model import FAULT_NAMES
-from ecu.monitor import FaultState
+from ecu.fdi.model import FAULT_NAMES
+from ecu.fdi.monitor import FaultState
 
 #: After a fault ends, its confirmed state may take this long to clear without counting [s].
 GRACE_S = 1.0

@@ -37,10 +37,10 @@ import numpy as np
 
 from ecu.app import EcuApp, EcuAppConfig
 from ecu.calibration import EcuCalibration
-from ecu.core import CoreTuning, EcuCore
+from ecu.fdi.core import CoreTuning, EcuCore
 from ecu.inputs import ECU_NODE
 from ecu.metrics import intervals_from_truth, score
-from ecu.model import FAULT_NAMES
+from ecu.fdi.model import FAULT_NAMES
 from sbwbus.codec import Codec
 from sbwbus.errors import ConfigError
 

@@ -31,8 +31,8 @@ import numpy as np
 
 from ecu.app import EcuApp, EcuAppConfig
 from ecu.calibration import EcuCalibration, load_calibration
-from ecu.core import CoreTuning, EcuCore
-from ecu.model import FAULT_NAMES
+from ecu.fdi.core import CoreTuning, EcuCore
+from ecu.fdi.model import FAULT_NAMES
 from plant.app import PlantApp, plant_requirements
 from plant.scenario import Scenario, load_scenario
 from plant.simulator import PlantSimulator

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Callable, TextIO
 
 from ecu.calibration import EcuCalibration, load_calibration
-from ecu.core import CoreTuning, EcuCore
+from ecu.fdi.core import CoreTuning, EcuCore
 from plant.scenario import load_scenario
 from sbwbus.errors import BusOpenError, ConfigError
 from sbwsim.buslockstep import run_bus_lockstep

@@ -8,9 +8,9 @@ from typing import Callable
 import numpy as np
 
 from ecu.calibration import EcuCalibration, load_calibration
-from ecu.core import CoreTuning, EcuCore, EcuInputs
+from ecu.fdi.core import CoreTuning, EcuCore, EcuInputs
 from ecu.metrics import FaultInterval, score
-from ecu.model import FAULT_NAMES
+from ecu.fdi.model import FAULT_NAMES
 from plant.scenario import Scenario, load_scenario
 from plant.simulator import PlantSimulator
 

@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ecu.model import FAULT_NAMES
-from ecu.monitor import FaultState
+from ecu.fdi.model import FAULT_NAMES
+from ecu.fdi.monitor import FaultState
 from plant.scenario import list_scenarios, load_scenario
 from sbwbus.errors import ConfigError
 from sbwsim.cli import OneLineParser, StderrProgress, check_period, name_list, period_list, positive_int

@@ -5,10 +5,10 @@ CSV columns (SI units, one row per ECU period)::
     time_s,
     true_sideslip_rad, true_yaw_rate_rad_per_s, true_steering_angle_rad, true_steering_rate_rad_per_s,
     est_sideslip_rad, est_yaw_rate_rad_per_s, est_steering_angle_rad, est_steering_rate_rad_per_s,
-    true_<fault>, est_<fault>, state_<fault>     for each fault of ecu.model.FAULT_NAMES
+    true_<fault>, est_<fault>, state_<fault>     for each fault of ecu.fdi.model.FAULT_NAMES
     candidates                                   fault names joined with '+', empty when none
 
-``state_<fault>`` holds the :class:`ecu.monitor.FaultState` label (``ok``, ``suspected``,
+``state_<fault>`` holds the :class:`ecu.fdi.monitor.FaultState` label (``ok``, ``suspected``,
 ``confirmed``, ``not_isolable``, ``not_estimable``).
 """
 
@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ecu.model import FAULT_NAMES
-from ecu.monitor import FaultState
+from ecu.fdi.model import FAULT_NAMES
+from ecu.fdi.monitor import FaultState
 from sbwsim.lockstep import STATE_FIELDS, Trace
 
 #: Label of each fault-state code, indexed by the code.

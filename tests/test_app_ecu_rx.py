@@ -16,10 +16,10 @@ import pytest
 
 from ecu.app import EcuApp, EcuAppConfig
 from ecu.calibration import load_calibration
-from ecu.core import EcuCore, EcuOutputs, ObserverStatus
+from ecu.fdi.core import EcuCore, EcuOutputs, ObserverStatus
 from ecu.inputs import REQUIRED_SIGNALS
-from ecu.model import FAULT_NAMES
-from ecu.monitor import FaultState
+from ecu.fdi.model import FAULT_NAMES
+from ecu.fdi.monitor import FaultState
 from sbwbus.clock import FakeClock
 from sbwbus.codec import load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH

@@ -20,8 +20,8 @@ from benchmarks.baselines.paper_eq22 import PaperEq22
 from benchmarks.product import EcuMethod
 from benchmarks.recording import record_plant, run_method
 from ecu.calibration import load_calibration
-from ecu.model import FAULT_NAMES
-from ecu.monitor import FaultState
+from ecu.fdi.model import FAULT_NAMES
+from ecu.fdi.monitor import FaultState
 from plant.scenario import load_scenario
 from sbwsim.lockstep import run_lockstep
 

@@ -14,8 +14,8 @@ import pytest
 
 from benchmarks.reference_observer import ReferenceObserver
 from ecu.calibration import load_calibration
-from ecu.model import SbwModel
-from ecu.observer import ObserverDesign, SlidingModeObserver
+from ecu.fdi.model import SbwModel
+from ecu.fdi.observer import ObserverDesign, SlidingModeObserver
 
 TOLERANCE = 1e-12
 

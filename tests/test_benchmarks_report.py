@@ -21,8 +21,8 @@ from benchmarks.sweep import alarm_count, alarm_delay, episodes, summarize_sweep
 from benchmarks.tables import format_detection, format_speed, markdown_table, summarize_detection, text_table
 from benchmarks.timing import Target, result, sample_statistics, time_calls
 from ecu.metrics import FaultInterval, score
-from ecu.model import FAULT_NAMES
-from ecu.monitor import FaultState
+from ecu.fdi.model import FAULT_NAMES
+from ecu.fdi.monitor import FaultState
 
 PERIOD = 0.01
 OK, SUSPECTED, CONFIRMED, NOT_ISOLABLE = (int(s) for s in (FaultState.OK, FaultState.SUSPECTED,

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from ecu.calibration import load_calibration
-from ecu.isolability import fault_set_posedness
-from ecu.model import FAULT_NAMES, SbwModel
+from ecu.fdi.isolability import fault_set_posedness
+from ecu.fdi.model import FAULT_NAMES, SbwModel
 
 GAMMA, DELTA, CORNERING, DAMPING = FAULT_NAMES
 

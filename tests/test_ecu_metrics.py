@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from ecu.metrics import GRACE_S, FaultInterval, intervals_from_truth, score
-from ecu.model import FAULT_NAMES
-from ecu.monitor import FaultState
+from ecu.fdi.model import FAULT_NAMES
+from ecu.fdi.monitor import FaultState
 
 PERIOD = 0.01
 N = 3000                                       # 30.00 s

@@ -11,7 +11,7 @@ import scipy.linalg
 import scipy.signal
 
 from ecu.calibration import load_calibration
-from ecu.model import FAULT_NAMES, SbwModel
+from ecu.fdi.model import FAULT_NAMES, SbwModel
 
 
 @pytest.fixture(scope="module")

@@ -1,10 +1,10 @@
-"""Debounce of the per-fault states (ecu.monitor)."""
+"""Debounce of the per-fault states (ecu.fdi.monitor)."""
 
 from __future__ import annotations
 
 import pytest
 
-from ecu.monitor import FaultMonitor, FaultState, Indication, MonitorTuning
+from ecu.fdi.monitor import FaultMonitor, FaultState, Indication, MonitorTuning
 
 NONE, ISOLATED, AMBIGUOUS, UNEXCITED = Indication.NONE, Indication.ISOLATED, Indication.AMBIGUOUS, Indication.UNEXCITED
 TUNING = MonitorTuning(confirm_s=0.2, clear_s=0.5)

@@ -11,8 +11,8 @@ import scipy.linalg
 import scipy.signal
 
 from ecu.calibration import load_calibration
-from ecu.model import SbwModel
-from ecu.observer import MIN_BOUNDARY_LAYER_FACTOR, ObserverDesign, SlidingModeObserver
+from ecu.fdi.model import SbwModel
+from ecu.fdi.observer import MIN_BOUNDARY_LAYER_FACTOR, ObserverDesign, SlidingModeObserver
 from sbwbus.errors import ConfigError
 
 

@@ -1,4 +1,4 @@
-"""Fault reconstruction per hypothesis (ecu.reconstruct).
+"""Fault reconstruction per hypothesis (ecu.fdi.reconstruct).
 
 Two kinds of tests:
 
@@ -19,10 +19,10 @@ import pytest
 import scipy.signal
 
 from ecu.calibration import load_calibration
-from ecu.diagnosis import DiagnosisTuning, HypothesisBank
-from ecu.model import FAULT_NAMES, SbwModel
-from ecu.observer import ObserverDesign, SlidingModeObserver
-from ecu.reconstruct import HypothesisEstimator, ReconstructionTuning
+from ecu.fdi.diagnosis import DiagnosisTuning, HypothesisBank
+from ecu.fdi.model import FAULT_NAMES, SbwModel
+from ecu.fdi.observer import ObserverDesign, SlidingModeObserver
+from ecu.fdi.reconstruct import HypothesisEstimator, ReconstructionTuning
 
 GAMMA, DELTA, CORNERING, DAMPING = FAULT_NAMES
 

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from ecu.calibration import load_calibration
-from ecu.diagnosis import hypothesis_bank
-from ecu.model import SbwModel
-from ecu.observer import ObserverDesign, ObserverOutput, SlidingModeObserver
-from ecu.reconstruct import HypothesisEstimator, ReconstructionTuning
-from ecu.vectorbank import VectorisedReconstruction
+from ecu.fdi.diagnosis import hypothesis_bank
+from ecu.fdi.model import SbwModel
+from ecu.fdi.observer import ObserverDesign, ObserverOutput, SlidingModeObserver
+from ecu.fdi.reconstruct import HypothesisEstimator, ReconstructionTuning
+from ecu.fdi.vectorbank import VectorisedReconstruction
 from plant.scenario import load_scenario
 from plant.simulator import PlantSimulator
 

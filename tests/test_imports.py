@@ -24,9 +24,14 @@ FORBIDDEN_BY_PACKAGE = {
     "plant": {"ecu", "sbwsim"},
     "sbwbus": {"numpy", "scipy", "ecu", "plant"},
 }
-PURE_MODULES = ("ecu.model", "ecu.observer", "ecu.reconstruct", "ecu.diagnosis", "ecu.monitor", "ecu.core",
-                "ecu.isolability", "plant.dynamics", "plant.sensors", "plant.scenario")
-FORBIDDEN_IN_PURE = {"can", "time", "logging", "random"}
+#: every module of the numerical package ``ecu.fdi`` (found, not listed) plus the plant's pure ones
+PURE_MODULES = tuple(sorted(".".join(p.relative_to(ROOT).with_suffix("").parts)
+                            for p in (ROOT / "ecu" / "fdi").glob("*.py"))) + (
+    "plant.dynamics", "plant.sensors", "plant.scenario")
+FORBIDDEN_IN_PURE = {"can", "time", "logging", "random", "socket", "threading"}
+#: the numerical package imports nothing of the ECU shell (only ecu.fdi itself)
+FDI_ALLOWED_ROOTS = {"__future__", "dataclasses", "enum", "math", "itertools", "functools", "typing",
+                     "numpy", "scipy", "ecu", "sbwbus", "collections", "numbers"}
 
 
 def module_files(package: str) -> list[Path]:
@@ -83,11 +88,21 @@ def test_package_layering(package):
 
 @pytest.mark.parametrize("module", PURE_MODULES)
 def test_pure_numerical_modules(module):
-    package, name = module.split(".")
-    path = ROOT / package / f"{name}.py"
+    path = ROOT.joinpath(*module.split(".")).with_suffix(".py")
     assert path.is_file(), path
-    bad = roots(imported_modules(path)) & FORBIDDEN_IN_PURE
+    names = imported_modules(path)
+    bad = roots(names) & FORBIDDEN_IN_PURE
     assert not bad, f"{module} imports {sorted(bad)}"
+    if module.startswith("ecu.fdi."):
+        assert roots(names) <= FDI_ALLOWED_ROOTS, f"{module} imports {sorted(roots(names) - FDI_ALLOWED_ROOTS)}"
+        shell = {n for n in names if n.startswith("ecu.") and not n.startswith("ecu.fdi")}
+        assert not shell, f"{module} imports the ECU shell: {sorted(shell)}"
+        sbwbus = {n for n in names if n.startswith("sbwbus") and not n.startswith("sbwbus.errors")}
+        assert not sbwbus, f"{module} imports {sorted(sbwbus)} (only sbwbus.errors is allowed)"
+
+
+def test_fdi_package_is_found():
+    assert "ecu.fdi.core" in PURE_MODULES and "ecu.fdi.observer" in PURE_MODULES
 
 
 def test_detector_sees_every_import_form(tmp_path):

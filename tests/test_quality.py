@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from ecu.model import FAULT_NAMES
-from ecu.monitor import FaultState
+from ecu.fdi.model import FAULT_NAMES
+from ecu.fdi.monitor import FaultState
 from plant.scenario import list_scenarios, load_scenario
 from sbwsim import quality
 from sbwsim.lockstep import Trace

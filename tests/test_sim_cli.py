@@ -9,7 +9,7 @@ import cantools
 import pytest
 
 from ecu.calibration import default_calibration_path
-from ecu.model import FAULT_NAMES
+from ecu.fdi.model import FAULT_NAMES
 from sbwbus.dbc import DEFAULT_DBC_PATH
 from sbwsim import cli
 from sbwsim.lockstep import STATE_FIELDS, run_lockstep

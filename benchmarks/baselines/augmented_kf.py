@@ -2,7 +2,7 @@
 
 Augmented state ``xi = [x (4), theta = (dC_af, dR_s), f = (f_gamma, f_delta)]``.  The discrete
 state equation is bilinear in ``theta`` and ``x`` -- the exact first-order ZOH fault effect of
-:meth:`ecu.model.SbwModel.discretize` (``dPhi_j``, ``dGamma_j``: Frechet derivatives of the
+:meth:`ecu.fdi.model.SbwModel.discretize` (``dPhi_j``, ``dGamma_j``: Frechet derivatives of the
 matrix exponential):
 
     x[k+1]     = (Phi + sum_j theta_j dPhi_j) x[k] + (Gamma + sum_j theta_j dGamma_j) u[k] + w_x
@@ -35,8 +35,8 @@ import numpy as np
 from benchmarks.baselines.decision import DebouncedStates, normalised_maximum, ok_states
 from benchmarks.baselines.kalman_chi2 import PROCESS_NOISE
 from ecu.calibration import EcuCalibration
-from ecu.model import FAULT_NAMES, SbwModel
-from ecu.monitor import MonitorTuning
+from ecu.fdi.model import FAULT_NAMES, SbwModel
+from ecu.fdi.monitor import MonitorTuning
 
 #: Random-walk intensities [unit / sqrt(s)] of dC_af, dR_s, f_gamma, f_delta.
 RANDOM_WALK = (150.0, 18.0, 0.02, 0.0012)

@@ -3,7 +3,7 @@
 Every baseline computes, per period, a vector of non-negative *channel statistics* ``s_i[k]``
 (eq. 22: reconstructed magnitudes ``|f_i|``; AKF: ``|theta_i| / sigma_i``; KF: the windowed
 normalised innovation squared).  Channel ``i`` indicates when ``s_i[k] > h_i``; the indication of
-each fault goes through the ECU's own :class:`ecu.monitor.FaultMonitor` (``suspected`` at once,
+each fault goes through the ECU's own :class:`ecu.fdi.monitor.FaultMonitor` (``suspected`` at once,
 ``confirmed`` after ``confirm_s`` of the same indication, ``ok`` after ``clear_s`` without), so
 :func:`ecu.metrics.score` sees baseline states with the ECU's semantics.  Nothing is indicated
 during the first ``settle_s`` (the ECU's filters settle for 3 s too).
@@ -23,10 +23,10 @@ import math
 
 import numpy as np
 
-from ecu.model import FAULT_NAMES
-from ecu.monitor import FaultMonitor, FaultState, Indication, MonitorTuning
+from ecu.fdi.model import FAULT_NAMES
+from ecu.fdi.monitor import FaultMonitor, FaultState, Indication, MonitorTuning
 
-#: Settling time without verdicts [s] (as ``ecu.core.CoreTuning.settle_s``).
+#: Settling time without verdicts [s] (as ``ecu.fdi.core.CoreTuning.settle_s``).
 SETTLE_S = 3.0
 #: Threshold margin over the highest fault-free peak.
 THRESHOLD_MARGIN = 1.1

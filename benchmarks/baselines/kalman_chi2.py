@@ -31,8 +31,8 @@ import scipy.linalg
 
 from benchmarks.baselines.decision import DebouncedStates, ok_states
 from ecu.calibration import EcuCalibration
-from ecu.model import FAULT_NAMES, SbwModel
-from ecu.monitor import MonitorTuning
+from ecu.fdi.model import FAULT_NAMES, SbwModel
+from ecu.fdi.monitor import MonitorTuning
 
 #: Process noise intensity q per state [unit / sqrt(s)]: beta, gamma, delta, delta_dot.
 PROCESS_NOISE = (1e-3, 1e-3, 1e-4, 1e-2)

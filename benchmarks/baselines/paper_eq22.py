@@ -1,7 +1,7 @@
 """The paper's reconstruction exactly as printed: eq. (22) with ``M* = [M_m, L M_s]`` and eq. (24).
 
-Observer: the ECU's own design (:meth:`ecu.observer.ObserverDesign.design`: same ``L``,
-``lambda``, ``rho``, boundary layer ``delta``) stepped by :class:`ecu.observer.SlidingModeObserver`
+Observer: the ECU's own design (:meth:`ecu.fdi.observer.ObserverDesign.design`: same ``L``,
+``lambda``, ``rho``, boundary layer ``delta``) stepped by :class:`ecu.fdi.observer.SlidingModeObserver`
 on the ZOH model (torque held over the period, as the observer is written).  Its *raw* injection
 
     nu[k] = L e_y[k] + rho lambda e_y[k] / (||e_y[k]|| + delta)
@@ -29,9 +29,9 @@ import numpy as np
 
 from benchmarks.baselines.decision import DebouncedStates, normalised_maximum, ok_states
 from ecu.calibration import EcuCalibration
-from ecu.model import FAULT_NAMES, SbwModel
-from ecu.monitor import MonitorTuning
-from ecu.observer import ObserverDesign, SlidingModeObserver
+from ecu.fdi.model import FAULT_NAMES, SbwModel
+from ecu.fdi.monitor import MonitorTuning
+from ecu.fdi.observer import ObserverDesign, SlidingModeObserver
 
 #: delta_f of eq. (24): "a small positive scalar" (regressors are ~0.05 rad and ~0.1 rad/s).
 DELTA_F = 1e-3
@@ -46,7 +46,7 @@ class PaperEq22:
     calibration : EcuCalibration
         The ECU calibration (its period is the method's period).
     thresholds : (4,) array or None
-        ``h_i`` per fault in :data:`~ecu.model.FAULT_NAMES` order (SI); ``None`` decides nothing
+        ``h_i`` per fault in :data:`~ecu.fdi.model.FAULT_NAMES` order (SI); ``None`` decides nothing
         (calibration runs).
     delta_f : float
         The small scalar of eq. (24).

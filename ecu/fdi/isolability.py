@@ -20,7 +20,7 @@ import itertools
 import numpy as np
 import scipy.linalg
 
-from ecu.model import FAULT_NAMES, SbwModel
+from ecu.fdi.model import FAULT_NAMES, SbwModel
 
 _RANK_TOL = 1e-9
 
@@ -32,7 +32,7 @@ class FaultSetPosedness:
     Attributes
     ----------
     faults : tuple of str
-        The fault set, in :data:`~ecu.model.FAULT_NAMES` order.
+        The fault set, in :data:`~ecu.fdi.model.FAULT_NAMES` order.
     zeros : tuple of complex
         Invariant zeros found (finite ones).
     normal_rank_deficient : bool

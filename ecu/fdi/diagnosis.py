@@ -1,7 +1,7 @@
 """Detection and isolation: a bank of fault-set hypotheses scored by their consistency residuals.
 
 Each hypothesis H (the empty set, each single fault, each well-posed pair at the current speed)
-runs a :class:`~ecu.reconstruct.HypothesisEstimator`.  Its normalised consistency score is
+runs a :class:`~ecu.fdi.reconstruct.HypothesisEstimator`.  Its normalised consistency score is
 
     n_H[k] = (1 / |R_H|) sum_{i in R_H} (eps_H,i[k] / sigma_H,i)^2,    S_H = EWMA(n_H, window)
 
@@ -24,12 +24,12 @@ import math
 
 import numpy as np
 
-from ecu.isolability import fault_set_posedness
-from ecu.model import FAULT_NAMES, SbwModel
-from ecu.noisefloor import residual_noise_floor
-from ecu.observer import ObserverDesign
-from ecu.reconstruct import ReconstructionTuning
-from ecu.vectorbank import VectorisedReconstruction
+from ecu.fdi.isolability import fault_set_posedness
+from ecu.fdi.model import FAULT_NAMES, SbwModel
+from ecu.fdi.noisefloor import residual_noise_floor
+from ecu.fdi.observer import ObserverDesign
+from ecu.fdi.reconstruct import ReconstructionTuning
+from ecu.fdi.vectorbank import VectorisedReconstruction
 
 
 #: Well posed but too ill-conditioned under the reference noise to be reported as isolated.

@@ -13,12 +13,12 @@ import math
 
 import numpy as np
 
-from ecu.calibration import EcuCalibration
-from ecu.diagnosis import DiagnosisTuning, HypothesisBank
-from ecu.model import FAULT_NAMES, MULTIPLICATIVE_FAULTS, SbwModel
-from ecu.monitor import FaultMonitor, FaultState, Indication, MonitorTuning
-from ecu.observer import ObserverDesign, SlidingModeObserver
-from ecu.reconstruct import ReconstructionTuning
+from ecu.fdi.parameters import EcuCalibration
+from ecu.fdi.diagnosis import DiagnosisTuning, HypothesisBank
+from ecu.fdi.model import FAULT_NAMES, MULTIPLICATIVE_FAULTS, SbwModel
+from ecu.fdi.monitor import FaultMonitor, FaultState, Indication, MonitorTuning
+from ecu.fdi.observer import ObserverDesign, SlidingModeObserver
+from ecu.fdi.reconstruct import ReconstructionTuning
 
 
 class ObserverStatus(enum.IntEnum):
@@ -47,7 +47,7 @@ class EcuInputs:
 class EcuOutputs:
     """Diagnostic result of one period.
 
-    ``states`` and ``magnitudes`` are keyed by :data:`~ecu.model.FAULT_NAMES`; magnitudes in SI
+    ``states`` and ``magnitudes`` are keyed by :data:`~ecu.fdi.model.FAULT_NAMES`; magnitudes in SI
     (rad/s, rad, N/rad, N m s/rad), zero for a fault that is not part of the current explanation.
     """
 

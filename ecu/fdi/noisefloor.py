@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ecu.observer import ObserverDesign, ObserverOutput, SlidingModeObserver
-from ecu.reconstruct import HypothesisEstimator, ReconstructionTuning
+from ecu.fdi.observer import ObserverDesign, ObserverOutput, SlidingModeObserver
+from ecu.fdi.reconstruct import HypothesisEstimator, ReconstructionTuning
 
 #: Impulse amplitude: small, so that the (second-order) least-squares products stay negligible.
 _IMPULSE = 1e-6

@@ -1,6 +1,6 @@
 """All hypothesis estimators of the bank advanced at once, as arrays over the hypotheses.
 
-Exactly the equations of :class:`ecu.reconstruct.HypothesisEstimator` (the readable reference,
+Exactly the equations of :class:`ecu.fdi.reconstruct.HypothesisEstimator` (the readable reference,
 kept for tests and the noise floor), laid out as ``(H, ...)`` arrays so one period costs a few
 dozen numpy operations instead of a Python loop over the hypotheses.  The two must agree to
 rounding (``tests/test_ecu_vectorbank.py``).
@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 
-from ecu.model import DiscreteSbwModel
-from ecu.reconstruct import CORNERING, DAMPING, DELTA, GAMMA, HypothesisEstimator, ReconstructionTuning
+from ecu.fdi.model import DiscreteSbwModel
+from ecu.fdi.reconstruct import CORNERING, DAMPING, DELTA, GAMMA, HypothesisEstimator, ReconstructionTuning
 
 
 class VectorisedReconstruction:

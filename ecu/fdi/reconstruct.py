@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from ecu.model import FAULT_NAMES, DiscreteSbwModel
+from ecu.fdi.model import FAULT_NAMES, DiscreteSbwModel
 
 GAMMA, DELTA, CORNERING, DAMPING = FAULT_NAMES
 

@@ -26,8 +26,8 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
-from ecu.calibration import ObserverCalibration
-from ecu.model import DiscreteSbwModel, SbwModel
+from ecu.fdi.parameters import ObserverCalibration
+from ecu.fdi.model import DiscreteSbwModel, SbwModel
 from sbwbus.errors import ConfigError
 
 #: Smallest boundary-layer factor kappa accepted (model.md: below ~0.5 the loop chatters).

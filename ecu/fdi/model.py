@@ -16,7 +16,7 @@ import math
 import numpy as np
 import scipy.linalg
 
-from ecu.calibration import EcuCalibration
+from ecu.fdi.parameters import EcuCalibration
 
 #: Names of the four faults of the paper's Table 1, in the order used everywhere in the ECU.
 FAULT_NAMES = ("yaw_rate_sensor", "steering_angle_sensor", "cornering_stiffness", "damping")
