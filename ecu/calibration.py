@@ -14,8 +14,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ecu.fdi.parameters import (EcuCalibration, NoiseCalibration, ObserverCalibration, SteeringCalibration,
-                                VehicleCalibration)
+from ecu.fdi.parameters import (BankCalibration, DecisionCalibration, EcuCalibration, NoiseCalibration,
+                                ObserverCalibration, SpeedGridCalibration, SteeringCalibration,
+                                ToleranceCalibration, VehicleCalibration)
 from sbwbus.errors import ConfigError
 
 
@@ -29,6 +30,14 @@ _SECTIONS: dict[str, tuple[type, dict[str, str]]] = {
         "period_s": "pos", "poles_rad_per_s": "neg_vec4", "lyapunov_q": "pos_vec4",
         "injection_gain": "pos", "boundary_layer_factor": "pos"}),
     "noise": (NoiseCalibration, {f.name: "nonneg" for f in dataclasses.fields(NoiseCalibration)}),
+    "tolerance": (ToleranceCalibration, {f.name: "frac" for f in dataclasses.fields(ToleranceCalibration)}),
+    "bank": (BankCalibration, {"state_noise_per_sqrt_s": "pos_vec4", "fault_prior_sigma": "pos_vec4",
+                               "fault_walk_per_sqrt_s": "nonneg_vec4", "sensor_drift_prior_sigma": "pos_vec2",
+                               "sensor_drift_walk_per_sqrt_s": "nonneg_vec2"}),
+    "decision": (DecisionCalibration, {
+        "false_alarms_per_hour": "pos", "mis_isolation_probability": "prob", "false_clears_per_hour": "pos",
+        "horizon_s": "pos", "separation_window_s": "pos", "minimum_fault": "pos_vec4", "max_coast_s": "nonneg"}),
+    "speed_grid": (SpeedGridCalibration, {"min_m_per_s": "pos", "max_m_per_s": "pos", "step_m_per_s": "pos"}),
 }
 
 
@@ -70,24 +79,42 @@ def calibration_from_mapping(document: dict[str, Any], source: str) -> EcuCalibr
                 raise ConfigError(f"missing key {section}.{key}", source)
             values[key] = _checked(f"{section}.{key}", table[key], kind, source)
         parts[section] = klass(**values)
+    grid = parts["speed_grid"]
+    if not grid.min_m_per_s < grid.max_m_per_s:
+        raise ConfigError(f"speed_grid.min_m_per_s = {grid.min_m_per_s!r} must be < speed_grid.max_m_per_s = "
+                          f"{grid.max_m_per_s!r}", source)
+    if not 1.0 <= grid.min_m_per_s:
+        raise ConfigError(f"speed_grid.min_m_per_s = {grid.min_m_per_s!r} must be >= 1 (the bicycle model is "
+                          f"singular at 0)", source)
+    count = (grid.max_m_per_s - grid.min_m_per_s) / grid.step_m_per_s
+    if count > 400:
+        raise ConfigError(f"speed_grid.step_m_per_s = {grid.step_m_per_s!r} gives {count:.0f} grid points, "
+                          f"more than the limit 400", source)
     return EcuCalibration(source=source, **parts)
 
 
 def _checked(key: str, value: Any, kind: str, source: str) -> Any:
-    if kind.endswith("vec4"):
-        if not isinstance(value, list) or len(value) != 4:
-            raise ConfigError(f"{key} = {value!r} must be a list of 4 numbers", source)
+    if kind[:-1].endswith("vec"):
+        length = int(kind[-1])
+        if not isinstance(value, list) or len(value) != length:
+            raise ConfigError(f"{key} = {value!r} must be a list of {length} numbers", source)
         items = tuple(_number(key, item, source) for item in value)
         if kind.startswith("neg") and any(item >= 0.0 for item in items):
             raise ConfigError(f"{key} = {value!r} must all be < 0 (stable poles)", source)
         if kind.startswith("pos") and any(item <= 0.0 for item in items):
             raise ConfigError(f"{key} = {value!r} must all be > 0", source)
+        if kind.startswith("nonneg") and any(item < 0.0 for item in items):
+            raise ConfigError(f"{key} = {value!r} must all be >= 0", source)
         return items
     number = _number(key, value, source)
     if kind == "pos" and number <= 0.0:
         raise ConfigError(f"{key} = {value!r} must be > 0", source)
     if kind == "nonneg" and number < 0.0:
         raise ConfigError(f"{key} = {value!r} must be >= 0", source)
+    if kind == "frac" and not 0.0 < number < 0.5:
+        raise ConfigError(f"{key} = {value!r} must be in (0, 0.5) (a fraction of nominal)", source)
+    if kind == "prob" and not 0.0 < number < 1.0:
+        raise ConfigError(f"{key} = {value!r} must be in (0, 1)", source)
     return number
 
 

@@ -1,205 +1,327 @@
-"""Detection and isolation: a bank of fault-set hypotheses scored by their consistency residuals.
+"""Fault states and magnitudes of one period from the filter bank and the sequential test.
 
-Each hypothesis H (the empty set, each single fault, each well-posed pair at the current speed)
-runs a :class:`~ecu.fdi.reconstruct.HypothesisEstimator`.  Its normalised consistency score is
+:class:`FaultDiagnosis` owns the :class:`~ecu.fdi.bank.FilterBank` and the statistics of
+:mod:`ecu.fdi.decision`; ``step(y, torque, speed)`` advances both by one period and returns a
+:class:`Verdict`.  The rules (formulas in :mod:`ecu.fdi.decision` and the README):
 
-    n_H[k] = (1 / |R_H|) sum_{i in R_H} (eps_H,i[k] / sigma_H,i)^2,    S_H = EWMA(n_H, window)
-
-where ``sigma_H,i`` is the fault-free noise floor of row i of that residual, measured at
-construction by a seeded noise-only run of the very same filters (so ``S_H ~ 1`` when H is
-true), and ``R_H`` the rows the hypothesis leaves as a check.
-
-* detection: ``S_empty > detection_threshold``;
-* isolation: among hypotheses with ``S_H < consistency_threshold`` the smallest set wins if
-  its score is clearly the best among sets of its size (ratio ``ambiguity_ratio``); otherwise,
-  or when no well-posed hypothesis explains the data, the pattern is *not isolable* and the
-  candidate set is reported.
+* all ``ok`` until ``max_j W_j >= h_detect``;
+* then the faults of the best explanation are ``suspected`` until one hypothesis is confirmable
+  (``confirmed``, latched until the end test clears it or a better hypothesis is confirmable);
+* ``not_isolable`` when the best explanation is not well posed at this speed, or when its gap to
+  the strongest rival is projected to stay below ``h_isolate`` over the horizon;
+* a confirmed multiplicative fault without the excitation to separate it from "gone" within the
+  horizon is ``not_estimable``, its last confident magnitude held;
+* the end test returns states and magnitudes to ok / 0 together.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 
 import numpy as np
 
-from ecu.fdi.isolability import fault_set_posedness
-from ecu.fdi.model import FAULT_NAMES, SbwModel
-from ecu.fdi.noisefloor import residual_noise_floor
-from ecu.fdi.observer import ObserverDesign
-from ecu.fdi.reconstruct import ReconstructionTuning
-from ecu.fdi.vectorbank import VectorisedReconstruction
+from ecu.fdi.bank import FAULT_STATE, P, BankTuning, FilterBank
+from ecu.fdi.decision import DecisionTuning, Thresholds, confirmable, is_subset
+from ecu.fdi.model import FAULT_NAMES, MULTIPLICATIVE_FAULTS
+from ecu.fdi.monitor import FaultState
+from ecu.fdi.sensitivity import SpeedGrid
 
-
-#: Well posed but too ill-conditioned under the reference noise to be reported as isolated.
-ILL_CONDITIONED = (("yaw_rate_sensor", "cornering_stiffness"),)
+_NOMINAL_KEYS = {"cornering_stiffness": 0, "damping": 1}
 
 
 @dataclasses.dataclass(frozen=True)
-class DiagnosisTuning:
-    """Thresholds of the hypothesis test (dimensionless, in units of the noise floor)."""
-
-    score_window_s: float = 0.2
-    detection_threshold: float = 8.0
-    consistency_threshold: float = 3.0
-    relative_consistency: float = 0.1
-    penalty: float = 3.0
-    persistence_penalty: float = 0.5
-    ambiguity_margin: float = 0.3
-
-
-@dataclasses.dataclass(frozen=True)
-class Diagnosis:
+class Verdict:
     """Outcome of one period.
 
     Attributes
     ----------
-    detected : bool
-        The fault-free hypothesis is rejected.
-    isolated : tuple of str or None
-        The isolated fault set, when there is exactly one convincing explanation.
+    states : dict
+        :class:`FaultState` per fault name.
+    magnitudes : dict
+        Reconstructed magnitude per fault, SI (rad/s, rad, N/rad, N m s/rad); 0 unless confirmed
+        or not estimable (then the last confident value).
     candidates : tuple of str
-        Faults that may be present when the pattern is not isolable (empty otherwise).
-    scores : dict
-        ``S_H`` per hypothesis (for traces and tests).
+        Faults of the ambiguous explanations while ``not_isolable`` (empty otherwise).
+    detected : bool
+    best : tuple of str
+        The best explanation (largest ``W``), for traces.
     """
 
-    detected: bool
-    isolated: tuple[str, ...] | None
+    states: dict[str, FaultState]
+    magnitudes: dict[str, float]
     candidates: tuple[str, ...]
-    scores: dict[tuple[str, ...], float]
+    detected: bool
+    best: tuple[str, ...]
 
 
-def hypothesis_bank(model: SbwModel) -> list[tuple[str, ...]]:
-    """The empty set, every single fault and every pair.
+class FaultDiagnosis:
+    """Bank + sequential test + state rules; pure, one call per period."""
 
-    Well-posed pairs can be isolated; the ill-posed and ill-conditioned ones (see
-    :func:`ill_posed_pairs`) are kept as *ambiguous* explanations: when one of them explains the
-    data best, the verdict is "not isolable" with its faults as candidates, never one of them.
-    """
-    bank: list[tuple[str, ...]] = [()]
-    bank += [(name,) for name in FAULT_NAMES]
-    bank += list(itertools.combinations(FAULT_NAMES, 2))
-    return bank
+    def __init__(self, grid: SpeedGrid, ill_posed: np.ndarray, bank: BankTuning, decision: DecisionTuning,
+                 nominal_multiplicative: tuple[float, float]) -> None:
+        """``ill_posed[g, j]``: hypothesis j is not well posed at grid speed g."""
+        self.grid = grid
+        self.period_s = grid.period_s
+        self.bank = FilterBank(bank, grid.period_s)
+        self.hypotheses = self.bank.hypotheses
+        self.tuning = decision
+        self.thresholds = Thresholds.from_rates(decision, len(self.hypotheses), grid.period_s)
+        self._ill_posed = np.asarray(ill_posed, dtype=bool)
+        self._nominal = nominal_multiplicative
+        self._a_rate = 1.0 - math.exp(-grid.period_s / decision.separation_window_s)
+        self._min_fault = decision.minimum_fault
+        self.started = False
 
+    # ------------------------------------------------------------------ state
+    def reset(self, y: np.ndarray) -> None:
+        """Start on measurement ``y``: no fault, every statistic at -inf (nothing known yet)."""
+        h = len(self.hypotheses)
+        self.bank.start(y)
+        self.scores = np.full(h, -math.inf)
+        self.scores[0] = 0.0
+        self.onset = np.zeros(h, dtype=int)
+        self.k = 0
+        self.relevels = 0
+        self._clear_episode()
+        self.started = True
 
-def ill_posed_pairs(model: SbwModel) -> list[tuple[str, ...]]:
-    """Pairs that cannot be told apart at the model's speed (e.g. dC_af with f_delta), plus the
-    ill-conditioned ones (dC_af with f_gamma: separable only through the aligning-torque row)."""
-    return [pair for pair in itertools.combinations(FAULT_NAMES, 2)
-            if not fault_set_posedness(model, pair).well_posed or pair in ILL_CONDITIONED]
+    def _clear_episode(self) -> None:
+        self.detected = False
+        self.verdict = 0
+        self.end_score = -math.inf
+        self.end_reference = 0
+        self.relevel_score = -math.inf
+        self.baseline: tuple[np.ndarray, np.ndarray] | None = None
+        self.not_isolable: tuple[str, ...] = ()
+        self.suspected: tuple[str, ...] = ()
+        self.gap_rate = 0.0
+        self._gap_previous: float | None = None
+        self.episode_start = self.k
+        self.info_rate = np.zeros(len(MULTIPLICATIVE_FAULTS))
+        self.unexcited = {name: False for name in MULTIPLICATIVE_FAULTS}
+        self.held = {name: 0.0 for name in FAULT_NAMES}
 
+    # ------------------------------------------------------------------- step
+    def coast(self, torque_n_m: float, speed_m_per_s: float) -> None:
+        """A period without a fresh measurement: predict only, decisions unchanged."""
+        self.bank.predict(torque_n_m, self.grid.at(speed_m_per_s))
+        self.bank.seed_fresh()
 
-class HypothesisBank:
-    """Run every hypothesis estimator and decide, one period at a time."""
+    def step(self, y: np.ndarray, torque_n_m: float, speed_m_per_s: float) -> Verdict:
+        """One period ending with the measurement ``y`` under the mean torque ``torque_n_m``."""
+        bank, th = self.bank, self.thresholds
+        family = self.grid.at(speed_m_per_s)
+        ill = self._ill_posed[self._grid_index(speed_m_per_s)]
+        # the no-fault filter learns the nuisance only while nothing is suspected
+        frozen = self.detected or float(np.max(self.scores[1:])) >= 0.5 * th.isolate
+        if frozen and self.baseline is None:
+            self.baseline = (bank.mean[bank.null].copy(), bank.cov[bank.null].copy())
+        elif not frozen:
+            self.baseline = None
+        bank.gain_mask[bank.null, P] = 0.0 if frozen else 1.0
+        bank.gain_mask[bank.end, P] = bank.gain_mask[bank.end_fresh, P] = 0.0
+        bank.step(y, torque_n_m, family)
+        self.k += 1
+        loglik = bank.loglik
+        # CUSUM of every hypothesis against no fault, with restart (onset estimate)
+        cont = self.scores[1:] + loglik[bank.active] - loglik[bank.null]
+        rest = loglik[bank.fresh] - loglik[bank.null]
+        restart = rest > cont
+        if restart.any():
+            bank.copy(bank.active[restart], bank.fresh[restart])
+            self.onset[1:][restart] = self.k
+        self.scores[1:] = np.where(restart, rest, cont)
+        best = 1 + int(np.argmax(self.scores[1:]))
+        if not self.detected and self.scores[best] >= th.detect:
+            self.detected = True
+            self.episode_start = self.k
+        if self.detected:
+            verdict = self._decide(best, ill)
+        else:
+            verdict = self._ok(best)
+        bank.seed_fresh()
+        if self.detected:
+            reference = self.verdict or best
+            self._seed_end(reference)
+            if self.verdict:
+                bank.hypothesis_of[bank.relevel] = self.verdict
+                bank.seed_relevel(bank.active[self.verdict - 1], self.verdict, (bank.relevel_fresh,))
+        return verdict
 
-    def __init__(self, design: ObserverDesign, reconstruction: ReconstructionTuning,
-                 tuning: DiagnosisTuning, noise_sigma: tuple[float, float, float, float]) -> None:
-        self.design = design
-        self.tuning = tuning
-        self.reconstruction = reconstruction
-        model = design.model
-        self.hypotheses = hypothesis_bank(model.continuous)
-        self.ill_posed = ill_posed_pairs(model.continuous)
-        self.engine = VectorisedReconstruction(self.hypotheses, model, reconstruction)
-        self.estimators = [HypothesisView(self.engine, index) for index in range(len(self.hypotheses))]
-        self._ewma = 1.0 - math.exp(-model.period_s / tuning.score_window_s)
-        self.row_sigma, self.weights = residual_noise_floor(design, self.hypotheses, reconstruction, noise_sigma)
-        # rows each hypothesis leaves as a check (the others it absorbs), and their count
-        self._check = self.row_sigma > 0.05 * self.row_sigma[0]
-        self._check_count = self._check.sum(axis=1)
-        self._sigma2 = np.where(self._check, self.row_sigma ** 2, 1.0)
-        self.scores = np.ones(len(self.hypotheses))
+    # -------------------------------------------------------------- decisions
+    def _decide(self, best: int, ill: np.ndarray) -> Verdict:
+        bank, th = self.bank, self.thresholds
+        reference = self.verdict or best
+        # end test: "faults of the reference gone since tau_end" against the reference
+        if reference != self.end_reference:
+            self.end_score = -math.inf
+            self.end_reference = reference
+        else:
+            active = bank.active[reference - 1]
+            cont = self.end_score + bank.loglik[bank.end] - bank.loglik[active]
+            rest = bank.loglik[bank.end_fresh] - bank.loglik[active]
+            if rest > cont:
+                bank.copy(bank.end, bank.end_fresh)
+            self.end_score = max(cont, rest)
+            if self.end_score >= th.clear:
+                return self._clear(best)
+            if self.verdict:
+                self._relevel_test(active)
+        # confirmation: the best explanation or one of its subsets
+        hidden = self._hidden
+        for j in [best] + [i for i in range(1, len(self.hypotheses))
+                           if is_subset(self.hypotheses[i], self.hypotheses[best])]:
+            if confirmable(j, self.scores, self.hypotheses, ill, lambda s, jj=j: hidden(s, jj), th):
+                if j != self.verdict:
+                    self._start_verdict(j)
+                break
+        if self.verdict:
+            return self._confirmed(best)
+        return self._undecided(best, ill)
 
-    def reset(self) -> None:
-        self.engine.reset()
-        self.scores[:] = 1.0
+    def _start_verdict(self, j: int) -> None:
+        """A new confirmed hypothesis: its tests start, its information rates from the mean since onset."""
+        bank = self.bank
+        self.verdict = j
+        self.end_score = self.relevel_score = -math.inf
+        self.end_reference = j
+        self.unexcited = {name: False for name in MULTIPLICATIVE_FAULTS}
+        row = bank.active[j - 1]
+        elapsed = max(self.k - self.onset[j], 1) * self.period_s
+        for name, i in _NOMINAL_KEYS.items():
+            k = FAULT_STATE[name]
+            variance = bank.cov[row, k, k]
+            prior = bank._onset[j, k] + bank.cov[bank.null, k, k]
+            if name in self.hypotheses[j] and variance > 0.0:
+                self.info_rate[i] = max(1.0 / variance - 1.0 / prior, 0.0) / elapsed
 
-    def restart_least_squares(self) -> None:
-        """At a detected onset: restart every fit and compare the explanations afresh."""
-        self.engine.restart_least_squares()
-        self.scores[1:] = 1.0
+    def _relevel_test(self, active: int) -> None:
+        """Level change of the verdict's magnitudes: CUSUM of "refitted since tau_level" against
+        the verdict's filter; at ``h_isolate`` (and ``h_isolate`` better than "gone") the
+        verdict's filter restarts its magnitudes from there."""
+        bank, th = self.bank, self.thresholds
+        cont = self.relevel_score + bank.loglik[bank.relevel] - bank.loglik[active]
+        rest = bank.loglik[bank.relevel_fresh] - bank.loglik[active]
+        if rest > cont:
+            bank.copy(bank.relevel, bank.relevel_fresh)
+        self.relevel_score = max(cont, rest)
+        if self.relevel_score >= th.isolate and self.relevel_score - self.end_score >= th.isolate:
+            bank.copy(active, bank.relevel)
+            self.relevel_score = -math.inf
+            self.end_score = -math.inf
+            self.relevels += 1
 
-    def step(self, r: np.ndarray, z: np.ndarray, u: np.ndarray | None = None,
-             confirmed: frozenset[str] = frozenset()) -> Diagnosis:
-        """Advance every hypothesis with the equivalent injection ``r`` and observer state ``z``
-        of the same period (see :meth:`SlidingModeObserver.equivalent_injection`)."""
-        engine = self.engine
-        engine.step(r, z, self.weights, np.zeros(2) if u is None else u)
-        variance = self._sigma2 + engine.parameter_variance_floor()
-        normalised = ((engine.residual ** 2 / variance) * self._check).sum(axis=1) / np.maximum(self._check_count, 1)
-        self.scores += self._ewma * (normalised - self.scores)
-        return self._decide(confirmed)
+    def _hidden(self, superset: int, subset: int) -> bool:
+        """Whether the ill-posed ``superset`` can still hide a fault of the minimum size among
+        the faults it adds to ``subset``: ``1/2 (g_min / sigma_g)^2 < h_isolate``."""
+        row = self.bank.active[superset - 1]
+        for name in self.hypotheses[superset]:
+            if name in self.hypotheses[subset]:
+                continue
+            k = FAULT_STATE[name]
+            g_min = self._min_fault[FAULT_NAMES.index(name)]
+            variance = self.bank.cov[row, k, k]
+            if not variance > 0.0 or 0.5 * g_min * g_min / variance < self.thresholds.isolate:
+                return True
+        return False
 
-    def idle(self) -> Diagnosis:
-        """The first period after a (re)start: no equivalent injection yet."""
-        return Diagnosis(False, None, (), {h: float(s) for h, s in zip(self.hypotheses, self.scores)})
+    def _undecided(self, best: int, ill: np.ndarray) -> Verdict:
+        th = self.thresholds
+        faults = self.hypotheses[best]
+        subsets_beaten = all(self.scores[best] - self.scores[i] >= th.isolate
+                             for i in range(1, len(self.hypotheses)) if is_subset(self.hypotheses[i], faults))
+        if ill[best] and subsets_beaten:
+            self.not_isolable = tuple(name for name in FAULT_NAMES if name in set(self.not_isolable) | set(faults))
+        else:
+            rival = self._strongest_rival(best)
+            if rival:
+                gap = self.scores[best] - self.scores[rival]
+                if self._gap_previous is not None and math.isfinite(gap) and math.isfinite(self._gap_previous):
+                    self.gap_rate += self._a_rate * ((gap - self._gap_previous) / self.period_s - self.gap_rate)
+                self._gap_previous = gap
+                waited = (self.k - self.episode_start) * self.period_s >= self.tuning.separation_window_s
+                projected = gap + max(self.gap_rate, 0.0) * self.tuning.horizon_s
+                if waited and projected < th.isolate:
+                    involved = set(self.not_isolable) | set(faults) | set(self.hypotheses[rival])
+                    self.not_isolable = tuple(name for name in FAULT_NAMES if name in involved)
+        # the suspected set of the episode: every fault of an explanation within h_isolate of the
+        # best, accumulated (a suspicion is withdrawn only by a confirmation or the end test)
+        close = set(faults)
+        for i in range(1, len(self.hypotheses)):
+            if self.scores[i] >= th.detect and self.scores[best] - self.scores[i] < th.isolate:
+                close |= set(self.hypotheses[i])
+        self.suspected = tuple(name for name in FAULT_NAMES if name in set(self.suspected) | close)
+        states = {name: FaultState.OK for name in FAULT_NAMES}
+        if self.not_isolable:
+            for name in self.not_isolable:
+                states[name] = FaultState.NOT_ISOLABLE
+            return Verdict(states, dict.fromkeys(FAULT_NAMES, 0.0), self.not_isolable, True, faults)
+        for name in self.suspected:
+            states[name] = FaultState.SUSPECTED
+        return Verdict(states, dict.fromkeys(FAULT_NAMES, 0.0), (), True, faults)
 
-    def _decide(self, confirmed: frozenset[str] = frozenset()) -> Diagnosis:
-        """Penalised likelihood-ratio choice among the hypotheses.
+    def _strongest_rival(self, best: int) -> int:
+        """The best-scoring hypothesis neither a subset nor a superset of ``best`` that also
+        explains the data (``W >= h_detect``), or 0."""
+        mine = self.hypotheses[best]
+        rival, score = 0, -math.inf
+        for i in range(1, len(self.hypotheses)):
+            other = self.hypotheses[i]
+            if i == best or is_subset(other, mine) or is_subset(mine, other):
+                continue
+            if self.scores[i] >= self.thresholds.detect and self.scores[i] > score:
+                rival, score = i, self.scores[i]
+        return rival
 
-        ``cost_H = S_H + penalty |H|``; the cheapest non-empty H is the explanation if it
-        explains (``S_H`` below ``max(consistency_threshold, relative_consistency S_empty)``)
-        and no hypothesis that is neither its subset nor its superset comes within
-        ``ambiguity_margin`` of its cost.  Otherwise the pattern is not isolable and the
-        faults of the close explanations are the candidates.
-        """
-        tuning = self.tuning
-        scores = {h: float(s) for h, s in zip(self.hypotheses, self.scores)}
-        if not self.scores[0] > tuning.detection_threshold:
-            return Diagnosis(False, None, (), scores)
-        costs = sorted((s + self._penalty(h, confirmed), h) for h, s in scores.items() if h)
-        best_cost, best = costs[0]
-        limit = best_cost * (1.0 + tuning.ambiguity_margin)
-        rivals = [h for c, h in costs[1:] if c <= limit and not (set(h) <= set(best) or set(best) <= set(h))]
-        bound = max(tuning.consistency_threshold, tuning.relative_consistency * float(self.scores[0]))
-        if scores[best] < bound and not rivals and best not in self.ill_posed:
-            return Diagnosis(True, best, (), scores)
-        involved = set(best).union(*rivals)
-        return Diagnosis(True, None, tuple(name for name in FAULT_NAMES if name in involved), scores)
+    def _confirmed(self, best: int) -> Verdict:
+        bank, th = self.bank, self.thresholds
+        row = bank.active[self.verdict - 1]
+        faults = self.hypotheses[self.verdict]
+        states = {name: FaultState.OK for name in FAULT_NAMES}
+        magnitudes = dict.fromkeys(FAULT_NAMES, 0.0)
+        baseline = self.baseline[0] if self.baseline is not None else bank.mean[bank.null]
+        for name in faults:
+            k = FAULT_STATE[name]
+            if name in _NOMINAL_KEYS:
+                i = _NOMINAL_KEYS[name]
+                theta = float(bank.mean[row, k] - baseline[k])          # relative change since onset
+                # expected separation from "gone" over the horizon: 1/2 theta^2 I_rate H
+                gain = float(bank.info_gain[row, k])
+                self.info_rate[i] += self._a_rate * (gain / self.period_s - self.info_rate[i])
+                separation = 0.5 * theta * theta * self.info_rate[i] * self.tuning.horizon_s
+                if self.unexcited[name]:
+                    self.unexcited[name] = separation < th.clear
+                else:
+                    self.unexcited[name] = separation < 0.5 * th.clear
+                if self.unexcited[name]:
+                    states[name] = FaultState.NOT_ESTIMABLE
+                    magnitudes[name] = self.held[name]
+                    continue
+                self.held[name] = theta * self._nominal[i]
+            else:
+                self.held[name] = float(bank.mean[row, k])
+            states[name] = FaultState.CONFIRMED
+            magnitudes[name] = self.held[name]
+        return Verdict(states, magnitudes, (), True, self.hypotheses[best])
 
-    def _penalty(self, faults: tuple[str, ...], confirmed: frozenset[str]) -> float:
-        """Complexity penalty: a fault already confirmed costs only ``persistence_penalty``
-        (it is likely still there), a new one ``penalty``."""
-        tuning = self.tuning
-        known = sum(1 for name in faults if name in confirmed)
-        return tuning.penalty * (len(faults) - known) + tuning.persistence_penalty * known
+    def _clear(self, best: int) -> Verdict:
+        """Fault gone: the end filter becomes the no-fault filter; states and magnitudes to ok / 0."""
+        bank = self.bank
+        bank.copy(bank.null, bank.end)
+        self.scores[1:] = -math.inf
+        self._clear_episode()
+        return self._ok(best)
 
-    def best_holding(self, name: str) -> "HypothesisView | None":
-        """The estimator of the lowest-scoring well-posed hypothesis containing fault ``name``."""
-        best = None
-        for index, faults in enumerate(self.hypotheses):
-            if name in faults and faults not in self.ill_posed:
-                if best is None or self.scores[index] < self.scores[best]:
-                    best = index
-        return None if best is None else self.estimators[best]
+    def _ok(self, best: int) -> Verdict:
+        return Verdict({name: FaultState.OK for name in FAULT_NAMES}, dict.fromkeys(FAULT_NAMES, 0.0), (),
+                       False, self.hypotheses[best])
 
-    def magnitudes(self, faults: tuple[str, ...]) -> dict[str, float]:
-        """Reconstructed magnitudes of ``faults`` from the estimator of exactly that set."""
-        index = self.hypotheses.index(faults)
-        return self.estimators[index].magnitudes()
+    def _seed_end(self, reference: int) -> None:
+        bank = self.bank
+        baseline = self.baseline if self.baseline is not None else (bank.mean[bank.null], bank.cov[bank.null])
+        bank.seed_end(bank.active[reference - 1], reference, baseline[0], baseline[1], (bank.end_fresh,))
 
-
-class HypothesisView:
-    """Read access to one hypothesis of the vectorised bank (magnitudes, theta, excitation)."""
-
-    def __init__(self, engine: VectorisedReconstruction, index: int) -> None:
-        self._engine = engine
-        self.index = index
-        self.faults = engine.hypotheses[index]
-
-    def magnitudes(self) -> dict[str, float]:
-        return self._engine.magnitudes(self.index)
-
-    @property
-    def theta(self) -> np.ndarray:
-        return self._engine.theta[self.index]
-
-    @property
-    def excitation(self) -> np.ndarray:
-        return self._engine.excitation[self.index]
-
-    @property
-    def residual(self) -> np.ndarray:
-        return self._engine.residual[self.index]
+    def _grid_index(self, speed_m_per_s: float) -> int:
+        i, w = self.grid.index(speed_m_per_s)
+        return min(i + (1 if w >= 0.5 else 0), self.grid.speeds_m_per_s.size - 1)
