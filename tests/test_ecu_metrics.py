@@ -192,3 +192,211 @@ def test_intervals_merge_gap_parameter():
 
 def test_intervals_empty_without_faults():
     assert intervals_from_truth(TIME, {name: np.zeros(N) for name in FAULT_NAMES}) == []
+
+
+# ------------------------------------------------------------------ new keys on the shared case
+
+def test_new_keys_on_the_shared_case(case):
+    result = run(case)
+    cornering, damping = result["faults"]
+    # cornering: magnitude 1e4 from 15 s to the run end -> never cleared
+    assert cornering["clear_delay_s"] is None and cornering["ends_after_run"] is False
+    # damping: state ok and magnitude 0.0 at every period from its end 23.0 on -> 0
+    assert damping["clear_delay_s"] == 0.0 and damping["ends_after_run"] is False
+    # at 16.0 = 15 + grace the cornering state is confirmed again (15.8-16.2): stale
+    assert cornering["stale"] is True and damping["stale"] is False
+    assert result["stale_confirmations"] == 1
+    # any-state runs overlapping [5, 16): yaw 5.3-5.4, cornering 5.5-15.5, cornering 15.8-16.2
+    assert cornering["cycles"] == 3 and damping["cycles"] == 0
+    assert cornering["flaps"] == 0 and damping["flaps"] == 0
+    assert result["wrong_confirmations"] == result["false_alarms"] == 2
+    assert cornering["wrong_confirmations"] == 0 and damping["wrong_confirmations"] == 0
+
+
+def test_non_ok_episodes_on_the_shared_case(case):
+    result = run(case)
+    episodes = [(e["start"], e["duration_s"], e["states"]) for e in result["non_ok_episodes"]]
+    assert episodes == [
+        (1.0, 0.1, {"damping": ["suspected"]}),
+        (16.0, 0.2, {"cornering_stiffness": ["confirmed"]}),      # the part after end + grace
+        (20.0, 0.5, {"cornering_stiffness": ["confirmed"]}),
+        (25.0, 0.3, {"yaw_rate_sensor": ["confirmed"]}),
+        (27.0, 1.0, {"steering_angle_sensor": ["not_isolable"]}),
+    ]
+    assert result["non_ok_episodes_per_min"] == pytest.approx(5 / 0.5)
+    assert result["non_ok_time_s"] == pytest.approx(2.1, abs=1e-9)
+    assert result["false_alarms"] == 2                          # confirmed only: 20.0 and 25.0
+
+
+def test_state_changes_on_the_shared_case(case):
+    assert run(case)["state_changes"] == {
+        "yaw_rate_sensor": 4, "steering_angle_sensor": 2, "cornering_stiffness": 7, "damping": 2}
+
+
+# ------------------------------------------------------------------------- dedicated arrays
+
+M = 1000                                        # 10.00 s
+TIME10 = np.arange(M) / 100.0
+
+
+def blank(n=M):
+    states = {name: np.full(n, FaultState.OK, dtype=np.int8) for name in FAULT_NAMES}
+    zeros = {name: np.zeros(n) for name in FAULT_NAMES}
+    magnitudes = {name: np.zeros(n) for name in FAULT_NAMES}
+    return states, zeros, magnitudes
+
+
+def score10(states, magnitudes, intervals, truth=None):
+    truth = truth or {name: np.zeros(M) for name in FAULT_NAMES}
+    return score(TIME10, truth, magnitudes, states, intervals, [()] * M, "t", PERIOD)
+
+
+def test_clear_delay_needs_ok_state_and_exact_zero_magnitude():
+    states, _, magnitudes = blank()
+    yaw = "yaw_rate_sensor"
+    states[yaw][span(2.5, 4.3)] = FaultState.CONFIRMED          # ok from 4.30
+    magnitudes[yaw][span(2.5, 4.47)] = 0.02                     # exactly 0.0 from 4.47
+    fault = score10(states, magnitudes, [FaultInterval(yaw, 2.0, 4.0)])["faults"][0]
+    assert fault["clear_delay_s"] == pytest.approx(0.47, abs=1e-9)
+    magnitudes[yaw][span(4.47, 4.5)] = 1e-12                    # not exactly zero
+    fault = score10(states, magnitudes, [FaultInterval(yaw, 2.0, 4.0)])["faults"][0]
+    assert fault["clear_delay_s"] == pytest.approx(0.50, abs=1e-9)
+
+
+def test_clear_delay_restarts_after_a_relapse():
+    states, _, magnitudes = blank()
+    yaw = "yaw_rate_sensor"
+    states[yaw][span(2.5, 4.3)] = FaultState.CONFIRMED
+    states[yaw][span(5.0, 5.02)] = FaultState.SUSPECTED         # ok again only from 5.02
+    fault = score10(states, magnitudes, [FaultInterval(yaw, 2.0, 4.0)])["faults"][0]
+    assert fault["clear_delay_s"] == pytest.approx(1.02, abs=1e-9)
+    states["damping"][span(6.0, 6.5)] = FaultState.CONFIRMED    # another fault: irrelevant
+    fault = score10(states, magnitudes, [FaultInterval(yaw, 2.0, 4.0)])["faults"][0]
+    assert fault["clear_delay_s"] == pytest.approx(1.02, abs=1e-9)
+
+
+def test_clear_delay_at_the_end_sample_is_zero_and_one_later_is_one_period():
+    states, _, magnitudes = blank()
+    damping = "damping"
+    states[damping][span(2.5, 4.0)] = FaultState.CONFIRMED      # last non-ok sample 3.99
+    assert score10(states, magnitudes, [FaultInterval(damping, 2.0, 4.0)])["faults"][0]["clear_delay_s"] == 0.0
+    states[damping][span(4.0, 4.01)] = FaultState.CONFIRMED     # last non-ok sample 4.00
+    assert score10(states, magnitudes, [FaultInterval(damping, 2.0, 4.0)])["faults"][0][
+        "clear_delay_s"] == pytest.approx(0.01, abs=1e-9)
+
+
+def test_clear_delay_stops_at_the_next_injection_of_the_same_fault():
+    states, _, magnitudes = blank()
+    yaw = "yaw_rate_sensor"
+    intervals = [FaultInterval(yaw, 2.0, 4.0), FaultInterval(yaw, 6.0, 8.0), FaultInterval(yaw, 9.0, 10.0)]
+    states[yaw][span(2.5, 4.2)] = FaultState.CONFIRMED
+    states[yaw][span(6.1, 8.2)] = FaultState.CONFIRMED          # the second injection: after the horizon
+    magnitudes[yaw][span(6.1, 8.1)] = 0.03
+    states[yaw][span(9.5, 10.0)] = FaultState.CONFIRMED
+    first, second, third = score10(states, magnitudes, intervals)["faults"]
+    assert first["clear_delay_s"] == pytest.approx(0.2, abs=1e-9)
+    assert second["clear_delay_s"] == pytest.approx(0.2, abs=1e-9)
+    assert third["clear_delay_s"] is None and third["ends_after_run"] is True   # ends at the run end
+    assert first["ends_after_run"] is second["ends_after_run"] is False
+    # not cleared before the next injection starts: never
+    states[yaw][span(4.2, 6.0)] = FaultState.SUSPECTED
+    assert score10(states, magnitudes, intervals)["faults"][0]["clear_delay_s"] is None
+
+
+def test_clear_delay_never_when_still_flagged_at_the_run_end():
+    states, _, magnitudes = blank()
+    states["damping"][span(2.5, 10.0)] = FaultState.CONFIRMED
+    fault = score10(states, magnitudes, [FaultInterval("damping", 2.0, 4.0)])["faults"][0]
+    assert fault["clear_delay_s"] is None and fault["ends_after_run"] is False
+    fault = score10(states, magnitudes, [FaultInterval("damping", 2.0, 12.0)])["faults"][0]
+    assert fault["clear_delay_s"] is None and fault["ends_after_run"] is True
+    assert fault["stale"] is None                               # the run ends before end + 1 s
+
+
+def test_stale_at_end_plus_one_second_exactly():
+    states, _, magnitudes = blank()
+    damping = "damping"
+    interval = FaultInterval(damping, 2.0, 4.0)
+    states[damping][span(2.5, 5.0)] = FaultState.CONFIRMED      # ok at 5.00 = end + 1 s
+    result = score10(states, magnitudes, [interval])
+    assert result["faults"][0]["stale"] is False and result["stale_confirmations"] == 0
+    states[damping][span(5.0, 5.01)] = FaultState.CONFIRMED     # still confirmed at 5.00
+    result = score10(states, magnitudes, [interval])
+    assert result["faults"][0]["stale"] is True and result["stale_confirmations"] == 1
+    states[damping][span(5.0, 5.01)] = FaultState.NOT_ISOLABLE  # not confirmed: not stale
+    assert score10(states, magnitudes, [interval])["stale_confirmations"] == 0
+    # confirmed at 5.00 but the same fault is injected again from 4.5: active, not stale
+    states[damping][span(5.0, 5.01)] = FaultState.CONFIRMED
+    result = score10(states, magnitudes, [interval, FaultInterval(damping, 4.5, 7.0)])
+    assert result["faults"][0]["stale"] is False
+
+
+def test_non_ok_episode_straddling_a_fault_start_and_the_grace_end():
+    states, _, magnitudes = blank()
+    yaw, steer = "yaw_rate_sensor", "steering_angle_sensor"
+    states[yaw][span(4.5, 5.5)] = FaultState.SUSPECTED          # fault starts at 5.0
+    states[steer][span(4.8, 4.9)] = FaultState.NOT_ESTIMABLE
+    states[yaw][span(5.5, 7.4)] = FaultState.CONFIRMED          # grace ends at 6.0 + 1.0
+    states[yaw][span(7.4, 7.6)] = FaultState.SUSPECTED
+    result = score10(states, magnitudes, [FaultInterval(yaw, 5.0, 6.0)])
+    assert [(e["start"], e["duration_s"], e["states"]) for e in result["non_ok_episodes"]] == [
+        (4.5, 0.5, {"yaw_rate_sensor": ["suspected"], "steering_angle_sensor": ["not_estimable"]}),
+        (7.0, 0.6, {"yaw_rate_sensor": ["suspected", "confirmed"]}),
+    ]
+    assert result["non_ok_time_s"] == pytest.approx(1.1, abs=1e-9)
+    assert result["non_ok_episodes_per_min"] == pytest.approx(2 / (10.0 / 60.0))
+    assert result["false_alarms"] == 0                          # the confirmation came while active
+    fault = result["faults"][0]
+    assert fault["detection_delay_s"] == 0.0 and fault["cycles"] == 1
+    assert fault["stale"] is True                               # still confirmed at 7.0
+    assert fault["clear_delay_s"] == pytest.approx(1.6, abs=1e-9)
+
+
+def test_non_ok_episode_running_to_the_run_end():
+    states, _, magnitudes = blank()
+    states["damping"][span(9.5, 10.0)] = FaultState.SUSPECTED
+    result = score10(states, magnitudes, [])
+    assert result["non_ok_episodes"] == [{"start": 9.5, "duration_s": 0.5, "states": {"damping": ["suspected"]}}]
+    assert result["false_alarms"] == 0 and result["non_ok_episodes_per_min"] == pytest.approx(6.0)
+
+
+def test_cycles_flaps_and_state_changes():
+    states, _, magnitudes = blank()
+    cs = "cornering_stiffness"
+    interval = FaultInterval(cs, 2.0, 6.0)
+    states[cs][span(2.3, 2.5)] = FaultState.SUSPECTED
+    states[cs][span(2.5, 3.0)] = FaultState.CONFIRMED           # first confirmation at 2.5
+    states[cs][span(3.0, 3.1)] = FaultState.OK                  # ok: the any-state run ends
+    states[cs][span(3.1, 4.0)] = FaultState.CONFIRMED
+    states[cs][span(4.0, 4.05)] = FaultState.NOT_ISOLABLE
+    states[cs][span(4.05, 6.3)] = FaultState.CONFIRMED          # 6.0-6.3: after the end, not a flap
+    fault = score10(states, magnitudes, [interval])["faults"][0]
+    assert fault["isolation_delay_s"] == pytest.approx(0.5, abs=1e-9)
+    assert fault["flaps"] == 4                                  # 3.0, 3.1, 4.0, 4.05
+    assert fault["cycles"] == 2
+    assert score10(states, magnitudes, [interval])["state_changes"][cs] == 7   # 2.3, 2.5, 3.0, 3.1, 4.0, 4.05, 6.3
+    # another fault non-ok across the dip bridges it: one cycle of "any fault state"
+    states["damping"][span(2.9, 3.2)] = FaultState.SUSPECTED
+    assert score10(states, magnitudes, [interval])["faults"][0]["cycles"] == 1
+
+
+def test_flaps_zero_without_confirmation_and_cycles_before_start():
+    states, _, magnitudes = blank()
+    states["damping"][span(1.0, 2.5)] = FaultState.SUSPECTED    # runs into the window from before
+    states["damping"][span(3.0, 3.2)] = FaultState.SUSPECTED
+    fault = score10(states, magnitudes, [FaultInterval("damping", 2.0, 4.0)])["faults"][0]
+    assert fault["flaps"] == 0 and fault["isolated"] is False and fault["cycles"] == 2
+
+
+def test_wrong_confirmations_per_injection():
+    states, _, magnitudes = blank()
+    cs = "cornering_stiffness"
+    intervals = [FaultInterval(cs, 2.0, 4.0)]
+    states[cs][span(2.5, 4.2)] = FaultState.CONFIRMED
+    states["damping"][span(3.0, 3.2)] = FaultState.CONFIRMED    # wrong fault while cs is active
+    states["damping"][span(4.9, 5.1)] = FaultState.CONFIRMED    # at 4.9 < 4 + 1: inside cs's window
+    states["yaw_rate_sensor"][span(5.0, 5.1)] = FaultState.CONFIRMED  # outside: a false alarm only
+    result = score10(states, magnitudes, intervals)
+    assert result["false_alarms"] == result["wrong_confirmations"] == 3
+    assert result["faults"][0]["wrong_confirmations"] == 2
+    assert result["faults"][0]["isolation_delay_s"] == pytest.approx(0.5, abs=1e-9)
