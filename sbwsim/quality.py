@@ -439,16 +439,22 @@ def summarize_sweep(records: list[dict]) -> dict:
     return {"rows": rows, "summary": summary}
 
 
-def format_sweep(report: dict) -> str:
-    """The per-run table and the totals of a :func:`summarize_sweep` report as text."""
+def format_sweep(report: dict, flagged_only: bool = False) -> str:
+    """The per-run table and the totals of a :func:`summarize_sweep` report as text.
+
+    ``flagged_only``: list only the runs with a confirmed false alarm or a non-ok episode.
+    """
     head = ("period", "speed", "m/Iz/Caf/Car", "seed", "confirmed", "non_ok", "non_ok_s", "states")
     lines = [head]
     for r in report["rows"]:
+        if flagged_only and not (r["false_alarms"] or r["non_ok_episodes"]):
+            continue
         lines.append((f"{r['period_s'] * 1000:g}ms", f"{r['speed_m_per_s']:g}", r["pattern"], str(r["seed"]),
                       str(r["false_alarms"]), str(r["non_ok_episodes"]), f"{r['non_ok_time_s']:.2f}",
                       ",".join(r["non_ok_states"]) or "-"))
     widths = [max(len(line[i]) for line in lines) for i in range(len(head))]
-    text = ["  ".join(cell.ljust(w) for cell, w in zip(line, widths)).rstrip() for line in lines]
+    text = ["  ".join(cell.ljust(w) for cell, w in zip(line, widths)).rstrip() for line in lines] if len(lines) > 1 \
+        else ["no run with a confirmed false alarm or a non-ok episode"]
     for s in report["summary"]:
         text.append(f"total @ {s['period_s'] * 1000:g} ms: {s['runs']} runs, {s['false_alarms']} confirmed "
                     f"false alarms ({s['runs_with_false_alarms']} runs), {s['non_ok_episodes']} non-ok episodes "
