@@ -330,11 +330,15 @@ class SweepRun:
     @property
     def pattern(self) -> str:
         """The signs as ``+``/``-`` in the order of :data:`SWEEP_PARAMETERS`, e.g. ``+-+-``."""
-        return "".join("+" if sign > 0 else "-" for sign in self.signs)
+        return _pattern(self.signs)
 
     @property
     def filename(self) -> str:
         return f"{self.name}-seed{self.seed}.toml"
+
+
+def _pattern(signs: tuple[int, ...]) -> str:
+    return "".join("+" if sign > 0 else "-" for sign in signs)
 
 
 def sign_patterns(count: int = len(SWEEP_PARAMETERS)) -> list[tuple[int, ...]]:
@@ -396,8 +400,7 @@ def sweep_runs(duration_s: float = SWEEP_DURATION_S, seeds: int = SWEEP_SEEDS,
     for speed in speeds:
         for signs in sign_patterns():
             mismatch = {key: sign * fraction for key, sign in zip(SWEEP_PARAMETERS, signs)}
-            pattern = "".join("+" if sign > 0 else "-" for sign in signs)
-            name = f"{SWEEP_SCENARIO}-{speed:g}mps-{pattern}"
+            name = f"{SWEEP_SCENARIO}-{speed:g}mps-{_pattern(signs)}"
             described = ", ".join(f"{key} {value:+.0%}" for key, value in mismatch.items())
             for seed in range(1, seeds + 1):
                 document = dict(template, name=name, duration=float(duration_s), speed=float(speed), seed=seed,
