@@ -91,6 +91,19 @@ class Thresholds:
         return cls(detect, isolate, clear)
 
 
+def cusum_restart(score: np.ndarray | float, continued: np.ndarray | float, restarted: np.ndarray | float):
+    """One step of the CUSUM with restart.
+
+    ``W[k] = max(W[k-1] + continued, restarted)`` where ``continued = l_active - l_reference`` and
+    ``restarted = l_fresh - l_reference``; returns ``(W[k], restart)`` with ``restart`` True where
+    the fresh filter (onset now) won and must replace the active one.
+    """
+    cont = np.asarray(score, dtype=float) + continued
+    rest = np.asarray(restarted, dtype=float)
+    restart = rest > cont
+    return np.where(restart, rest, cont), restart
+
+
 def is_subset(a: tuple[str, ...], b: tuple[str, ...]) -> bool:
     """``a`` is a strict subset of ``b``."""
     return set(a) < set(b)

@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from ecu.fdi.bank import FAULT_STATE, P, BankTuning, FilterBank
-from ecu.fdi.decision import DecisionTuning, Thresholds, confirmable, is_subset
+from ecu.fdi.decision import DecisionTuning, Thresholds, confirmable, cusum_restart, is_subset
 from ecu.fdi.model import FAULT_NAMES, MULTIPLICATIVE_FAULTS
 from ecu.fdi.monitor import FaultState
 from ecu.fdi.sensitivity import SpeedGrid
@@ -125,13 +125,11 @@ class FaultDiagnosis:
         self.k += 1
         loglik = bank.loglik
         # CUSUM of every hypothesis against no fault, with restart (onset estimate)
-        cont = self.scores[1:] + loglik[bank.active] - loglik[bank.null]
-        rest = loglik[bank.fresh] - loglik[bank.null]
-        restart = rest > cont
+        self.scores[1:], restart = cusum_restart(self.scores[1:], loglik[bank.active] - loglik[bank.null],
+                                                 loglik[bank.fresh] - loglik[bank.null])
         if restart.any():
             bank.copy(bank.active[restart], bank.fresh[restart])
             self.onset[1:][restart] = self.k
-        self.scores[1:] = np.where(restart, rest, cont)
         best = 1 + int(np.argmax(self.scores[1:]))
         if not self.detected and self.scores[best] >= th.detect:
             self.detected = True
@@ -159,11 +157,11 @@ class FaultDiagnosis:
             self.end_reference = reference
         else:
             active = bank.active[reference - 1]
-            cont = self.end_score + bank.loglik[bank.end] - bank.loglik[active]
-            rest = bank.loglik[bank.end_fresh] - bank.loglik[active]
-            if rest > cont:
+            score, restart = cusum_restart(self.end_score, bank.loglik[bank.end] - bank.loglik[active],
+                                           bank.loglik[bank.end_fresh] - bank.loglik[active])
+            if restart:
                 bank.copy(bank.end, bank.end_fresh)
-            self.end_score = max(cont, rest)
+            self.end_score = float(score)
             if self.end_score >= th.clear:
                 return self._clear(best)
             if self.verdict:
@@ -201,11 +199,11 @@ class FaultDiagnosis:
         the verdict's filter; at ``h_isolate`` (and ``h_isolate`` better than "gone") the
         verdict's filter restarts its magnitudes from there."""
         bank, th = self.bank, self.thresholds
-        cont = self.relevel_score + bank.loglik[bank.relevel] - bank.loglik[active]
-        rest = bank.loglik[bank.relevel_fresh] - bank.loglik[active]
-        if rest > cont:
+        score, restart = cusum_restart(self.relevel_score, bank.loglik[bank.relevel] - bank.loglik[active],
+                                       bank.loglik[bank.relevel_fresh] - bank.loglik[active])
+        if restart:
             bank.copy(bank.relevel, bank.relevel_fresh)
-        self.relevel_score = max(cont, rest)
+        self.relevel_score = float(score)
         if self.relevel_score >= th.isolate and self.relevel_score - self.end_score >= th.isolate:
             bank.copy(active, bank.relevel)
             self.relevel_score = -math.inf
