@@ -22,18 +22,17 @@ target or shape, missing required key, start ≥ end) raises
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from pathlib import Path
 
 from plant.excitation import EXCITATION_KINDS, KIND_KEYS, ExcitationSpec
 from plant.faults import FAULT_SHAPES, FAULT_TARGETS, MULTIPLICATIVE_TARGETS, SHAPE_KEYS, FaultSpec
-from plant.params import MISMATCH_SIGNS, PACKAGE_DIR, check_number, display_path
+from plant.params import MISMATCH_SIGNS, PACKAGE_DIR, display_path
+from plant.schema import MISSING, Table, sub_table
 from plant.sensors import SensorNoise
 from sbwbus.errors import ConfigError
 
 SCENARIO_DIR = PACKAGE_DIR / "scenarios"
-_MISSING = object()
 _TOP_KEYS = ("name", "description", "duration", "speed", "seed", "model_mismatch",
              "excitation", "noise", "fault")
 _NOISE_KEYS = ("sideslip", "yaw_rate", "steering_angle", "steering_rate")
@@ -59,71 +58,12 @@ class Scenario:
     source: str = "<scenario>"
 
 
-class _Table:
-    """One TOML table being validated: every read names ``prefix + key`` and the file."""
-
-    def __init__(self, table: dict, prefix: str, source: str, allowed: tuple[str, ...]) -> None:
-        self.table, self.prefix, self.source = table, prefix, source
-        for key, value in table.items():
-            if key not in allowed:
-                raise ConfigError(f"unknown key {prefix}{key} = {value!r} "
-                                  f"(allowed: {', '.join(allowed)})", source)
-
-    def raw(self, key: str, required: bool) -> object:
-        value = self.table.get(key, _MISSING)
-        if value is _MISSING and required:
-            raise ConfigError(f"missing required key {self.prefix}{key}", self.source)
-        return value
-
-    def number(self, key: str, default: float | None = None, minimum: float | None = None,
-               strict: bool = False) -> float:
-        value = self.raw(key, default is None)
-        if value is _MISSING:
-            return float(default)
-        low = -math.inf if minimum is None else minimum
-        return check_number(self.prefix + key, value, self.source, minimum=low, strict=strict)
-
-    def text(self, key: str, default: str | None = None, choices: tuple[str, ...] = ()) -> str:
-        value = self.raw(key, default is None)
-        if value is _MISSING:
-            return default
-        if not isinstance(value, str):
-            raise ConfigError(f"{self.prefix}{key} = {value!r} must be a string, "
-                              f"not {type(value).__name__}", self.source)
-        if choices and value not in choices:
-            raise ConfigError(f"{self.prefix}{key} = {value!r} must be one of "
-                              f"{', '.join(map(repr, choices))}", self.source)
-        return value
-
-    def numbers(self, key: str, minimum: float | None = None) -> tuple[float, ...]:
-        value = self.raw(key, True)
-        if not isinstance(value, list) or not value:
-            raise ConfigError(f"{self.prefix}{key} = {value!r} must be a non-empty list of "
-                              f"numbers", self.source)
-        low = -math.inf if minimum is None else minimum
-        return tuple(check_number(f"{self.prefix}{key}[{i}]", item, self.source, minimum=low,
-                                  strict=False) for i, item in enumerate(value))
-
-    def fail(self, key: str, message: str) -> ConfigError:
-        return ConfigError(f"{self.prefix}{key} = {self.table.get(key)!r} {message}",
-                           self.source)
-
-
-def _sub_table(top: _Table, key: str, required: bool) -> dict | None:
-    value = top.raw(key, required)
-    if value is _MISSING:
-        return None
-    if not isinstance(value, dict):
-        raise ConfigError(f"{key} = {value!r} must be a table [{key}]", top.source)
-    return value
-
-
 def _excitation(table: dict, source: str) -> ExcitationSpec:
     every_key = tuple(dict.fromkeys(k for req, opt in KIND_KEYS.values() for k in req + opt))
-    kind = _Table(table, "excitation.", source, ("kind",) + every_key)
+    kind = Table(table, "excitation.", source, ("kind",) + every_key)
     kind_name = kind.text("kind", choices=EXCITATION_KINDS)
     required, optional = KIND_KEYS[kind_name]
-    t = _Table(table, "excitation.", source, ("kind",) + required + optional)
+    t = Table(table, "excitation.", source, ("kind",) + required + optional)
     if kind_name == "chirp":
         return ExcitationSpec(kind="chirp", amplitude_n_m=t.number("amplitude"),
                               start_frequency_hz=t.number("f0", minimum=0.0),
@@ -150,7 +90,7 @@ def _excitation(table: dict, source: str) -> ExcitationSpec:
 def _noise(table: dict | None, source: str) -> SensorNoise:
     if table is None:
         return SensorNoise()
-    t = _Table(table, "noise.", source, _NOISE_KEYS)
+    t = Table(table, "noise.", source, _NOISE_KEYS)
     sigma = [t.number(key, default=0.0, minimum=0.0) for key in _NOISE_KEYS]
     return SensorNoise(*sigma)
 
@@ -159,10 +99,10 @@ def _fault(table: object, index: int, source: str) -> FaultSpec:
     prefix = f"fault[{index}]."
     if not isinstance(table, dict):
         raise ConfigError(f"fault[{index}] = {table!r} must be a table [[fault]]", source)
-    shape = _Table(table, prefix, source, _FAULT_COMMON_KEYS + tuple(
+    shape = Table(table, prefix, source, _FAULT_COMMON_KEYS + tuple(
         sorted({k for keys in SHAPE_KEYS.values() for k in keys}))).text("shape",
                                                                          choices=FAULT_SHAPES)
-    t = _Table(table, prefix, source, _FAULT_COMMON_KEYS + SHAPE_KEYS[shape])
+    t = Table(table, prefix, source, _FAULT_COMMON_KEYS + SHAPE_KEYS[shape])
     target = t.text("target", choices=FAULT_TARGETS)
     start, end = t.number("start", minimum=0.0), t.number("end", minimum=0.0)
     if start >= end:
@@ -198,19 +138,19 @@ def _check_positive_parameters(faults: tuple[FaultSpec, ...], mismatch: float,
 
 def parse_scenario(table: dict, source: str) -> Scenario:
     """Validate a parsed scenario TOML ``table`` read from ``source`` (name used in messages)."""
-    top = _Table(table, "", source, _TOP_KEYS)
+    top = Table(table, "", source, _TOP_KEYS)
     name = top.text("name")
     if not name.strip():
         raise top.fail("name", "must not be empty")
     seed = top.raw("seed", False)
-    seed = 0 if seed is _MISSING else seed
+    seed = 0 if seed is MISSING else seed
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"seed = {seed!r} must be an integer >= 0", source)
     mismatch = top.number("model_mismatch", default=0.0, minimum=-1.0, strict=True)
     if mismatch >= 1.0:
         raise top.fail("model_mismatch", "must be < 1")
     fault_list = top.raw("fault", False)
-    fault_list = [] if fault_list is _MISSING else fault_list
+    fault_list = [] if fault_list is MISSING else fault_list
     if not isinstance(fault_list, list):
         raise ConfigError(f"fault = {fault_list!r} must be an array of tables [[fault]]", source)
     faults = tuple(_fault(item, i, source) for i, item in enumerate(fault_list))
@@ -219,8 +159,8 @@ def parse_scenario(table: dict, source: str) -> Scenario:
         name=name, description=top.text("description", default=""),
         duration_s=top.number("duration", minimum=0.0, strict=True),
         speed_m_per_s=top.number("speed", minimum=0.0, strict=True),
-        seed=seed, excitation=_excitation(_sub_table(top, "excitation", True), source),
-        noise=_noise(_sub_table(top, "noise", False), source), faults=faults,
+        seed=seed, excitation=_excitation(sub_table(top, "excitation", True), source),
+        noise=_noise(sub_table(top, "noise", False), source), faults=faults,
         model_mismatch=mismatch, source=source)
 
 
