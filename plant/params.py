@@ -7,7 +7,9 @@ The values are Table 2 of the paper plus what its printed A, B1, B2 imply
     t_p + t_m = 0.8175 I_s / C_af
 
 The plant integrates the physics with these *true* values; the ECU keeps its own nominal
-calibration.  :meth:`PlantParameters.with_model_mismatch` moves the truth away from nominal.
+calibration.  :meth:`PlantParameters.with_model_mismatch` (one fraction, fixed sign pattern)
+and :meth:`PlantParameters.with_parameter_mismatch` (one fraction per parameter,
+:class:`ParameterMismatch`) move the truth away from nominal.
 
 The TOML file (default ``plant/vehicle.toml``) is flat: one ``key = value`` line per field of
 :class:`PlantParameters`.  Keys left out keep the code default; unknown keys, non-numbers,
@@ -20,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 
 from sbwbus.errors import ConfigError
@@ -41,6 +44,16 @@ MISMATCH_SIGNS: tuple[tuple[str, int], ...] = (
     ("total_trail_m", -1),
     ("coulomb_friction_n_m", +1),
 )
+
+# Keys of a scenario's [mismatch] table -> the PlantParameters field they scale.
+PARAMETER_MISMATCH_FIELDS: Mapping[str, str] = {
+    "mass": "mass_kg",
+    "yaw_inertia": "yaw_inertia_kg_m2",
+    "front_cornering_stiffness": "front_cornering_stiffness_n_per_rad",
+    "rear_cornering_stiffness": "rear_cornering_stiffness_n_per_rad",
+    "steering_damping": "steering_damping_n_m_s_per_rad",
+}
+PARAMETER_MISMATCH_LIMIT = 0.5       # every per-parameter fraction is in (-0.5, 0.5)
 
 # Fields that may be zero (everything else must be strictly positive).
 NON_NEGATIVE_FIELDS = frozenset({"coulomb_friction_n_m", "sideslip_min_speed_m_per_s"})
@@ -74,6 +87,59 @@ def check_number(key: str, value: object, source: str | None, *, minimum: float 
         relation = ">" if strict else ">="
         raise ConfigError(f"{key} = {number!r} must be {relation} {minimum:g}", source)
     return number
+
+
+def check_mismatch_fraction(key: str, value: object, source: str | None) -> float:
+    """``value`` as a finite float in (−0.5, 0.5) or a one-line ConfigError naming ``key``."""
+    limit = PARAMETER_MISMATCH_LIMIT
+    number = check_number(key, value, source, minimum=-limit, strict=True)
+    if number >= limit:
+        raise ConfigError(f"{key} = {number!r} must be < {limit:g}", source)
+    return number
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class ParameterMismatch:
+    """Per-parameter model mismatch: true p = nominal p · (1 + fraction), any sign.
+
+    One fraction in (−0.5, 0.5) per key of :data:`PARAMETER_MISMATCH_FIELDS` (0 = exact).
+    Construction validates every value (ConfigError naming ``mismatch.<key>``).
+    """
+
+    mass: float = 0.0
+    yaw_inertia: float = 0.0
+    front_cornering_stiffness: float = 0.0
+    rear_cornering_stiffness: float = 0.0
+    steering_damping: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in PARAMETER_MISMATCH_FIELDS:
+            value = check_mismatch_fraction(f"mismatch.{name}", getattr(self, name), None)
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping[str, object], source: str | None = None
+                     ) -> ParameterMismatch:
+        """From ``{name: fraction}`` (missing names = 0); bad name or value -> ConfigError."""
+        if isinstance(mapping, ParameterMismatch):
+            return mapping
+        allowed = tuple(PARAMETER_MISMATCH_FIELDS)
+        values = {}
+        for key, value in mapping.items():
+            if key not in PARAMETER_MISMATCH_FIELDS:
+                raise ConfigError(f"unknown key mismatch.{key} = {value!r} "
+                                  f"(allowed: {', '.join(allowed)})", source)
+            values[key] = check_mismatch_fraction(f"mismatch.{key}", value, source)
+        return cls(**values)
+
+    def as_dict(self) -> dict[str, float]:
+        """``{name: fraction}`` for every parameter (zeros included)."""
+        return {name: getattr(self, name) for name in PARAMETER_MISMATCH_FIELDS}
+
+    @property
+    def is_zero(self) -> bool:
+        """True when every fraction is 0 (the truth is the nominal vehicle)."""
+        return not any(self.as_dict().values())
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -148,6 +214,25 @@ class PlantParameters:
             raise ConfigError(f"model_mismatch = {fraction!r} must be < 1")
         changes = {name: getattr(self, name) * (1.0 + sign * fraction)
                    for name, sign in MISMATCH_SIGNS}
+        return dataclasses.replace(self, **changes)
+
+    def with_parameter_mismatch(self, mismatch: Mapping[str, float] | ParameterMismatch
+                                ) -> PlantParameters:
+        """Return these (nominal) parameters with p_i → p_i (1 + mismatch[i]) per parameter.
+
+        ``mismatch`` is a :class:`ParameterMismatch` or a mapping ``{name: fraction}`` over
+        the names of :data:`PARAMETER_MISMATCH_FIELDS` (missing = 0), e.g.
+        ``{"mass": 0.05, "front_cornering_stiffness": -0.05}``.  Other parameters are kept.
+
+        Raises
+        ------
+        ConfigError
+            Unknown name (the message lists the allowed ones), a value that is not a finite
+            number, or one outside (−0.5, 0.5).
+        """
+        fractions = ParameterMismatch.from_mapping(mismatch).as_dict()
+        changes = {PARAMETER_MISMATCH_FIELDS[name]: getattr(self, PARAMETER_MISMATCH_FIELDS[name])
+                   * (1.0 + fraction) for name, fraction in fractions.items() if fraction}
         return dataclasses.replace(self, **changes)
 
 

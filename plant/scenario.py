@@ -8,6 +8,9 @@ Schema (keys of the tables: :mod:`plant.excitation`, :mod:`plant.faults`)::
     speed = 7.0                  # m/s, > 0, required
     seed = 1                     # int ≥ 0, optional (default 0)
     model_mismatch = 0.0         # optional, in (-1, 1): see PlantParameters.with_model_mismatch
+    [mismatch]                   # optional, instead of model_mismatch: true = nominal (1 + value)
+                                 #   mass, yaw_inertia, front_cornering_stiffness,
+                                 #   rear_cornering_stiffness, steering_damping: each in (-0.5, 0.5)
     [excitation]                 # required
     [noise]                      # optional: sideslip, yaw_rate, steering_angle, steering_rate
                                  #           (1-sigma, SI, ≥ 0, missing = 0); omit = noise-free
@@ -27,24 +30,29 @@ from pathlib import Path
 
 from plant.excitation import EXCITATION_KINDS, KIND_KEYS, ExcitationSpec
 from plant.faults import FAULT_SHAPES, FAULT_TARGETS, MULTIPLICATIVE_TARGETS, SHAPE_KEYS, FaultSpec
-from plant.params import MISMATCH_SIGNS, PACKAGE_DIR, display_path
+from plant.params import MISMATCH_SIGNS, PACKAGE_DIR, ParameterMismatch, display_path
 from plant.schema import MISSING, Table, sub_table
 from plant.sensors import SensorNoise
 from sbwbus.errors import ConfigError
 
 SCENARIO_DIR = PACKAGE_DIR / "scenarios"
-_TOP_KEYS = ("name", "description", "duration", "speed", "seed", "model_mismatch",
+_TOP_KEYS = ("name", "description", "duration", "speed", "seed", "model_mismatch", "mismatch",
              "excitation", "noise", "fault")
 _NOISE_KEYS = ("sideslip", "yaw_rate", "steering_angle", "steering_rate")
 _FAULT_COMMON_KEYS = ("target", "shape", "start", "end")
 _MISMATCH_SIGN = dict(MISMATCH_SIGNS)
 _NOMINAL_FIELD = {"cornering_stiffness": "front_cornering_stiffness_n_per_rad",
                   "damping": "steering_damping_n_m_s_per_rad"}
+_MISMATCH_KEY = {"cornering_stiffness": "front_cornering_stiffness", "damping": "steering_damping"}
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class Scenario:
-    """A validated scenario; ``source`` is the file it came from (for messages)."""
+    """A validated scenario; ``source`` is the file it came from (for messages).
+
+    ``model_mismatch`` (one fraction, fixed sign pattern) and ``mismatch`` (per parameter)
+    are the two ways of moving the true vehicle off nominal; at most one is non-zero.
+    """
 
     name: str
     description: str
@@ -55,7 +63,16 @@ class Scenario:
     noise: SensorNoise = SensorNoise()
     faults: tuple[FaultSpec, ...] = ()
     model_mismatch: float = 0.0
+    mismatch: ParameterMismatch = ParameterMismatch()
     source: str = "<scenario>"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.mismatch, ParameterMismatch):   # a {name: fraction} mapping
+            object.__setattr__(self, "mismatch",
+                               ParameterMismatch.from_mapping(self.mismatch, self.source))
+        if self.model_mismatch and not self.mismatch.is_zero:
+            raise ConfigError(f"model_mismatch = {self.model_mismatch!r} and mismatch = "
+                              f"{self.mismatch.as_dict()!r} are both set: use one", self.source)
 
 
 def _excitation(table: dict, source: str) -> ExcitationSpec:
@@ -120,11 +137,26 @@ def _fault(table: object, index: int, source: str) -> FaultSpec:
     return FaultSpec(target=target, shape=shape, start_s=start, end_s=end, **extra)
 
 
+def _mismatch(top: Table, legacy: float) -> ParameterMismatch:
+    table = sub_table(top, "mismatch", False)
+    if table is None:
+        return ParameterMismatch()
+    if "model_mismatch" in top.table:
+        raise ConfigError(f"mismatch = {table!r} and model_mismatch = {legacy!r} are both given: "
+                          f"use one ([mismatch] per parameter, or the legacy model_mismatch)",
+                          top.source)
+    return ParameterMismatch.from_mapping(table, top.source)
+
+
 def _check_positive_parameters(faults: tuple[FaultSpec, ...], mismatch: float,
-                               source: str) -> None:
-    """C_af + ΔC_af and R_s + ΔR_s must stay > 0 (true value = nominal (1 + s · mismatch))."""
+                               per_parameter: ParameterMismatch, source: str) -> None:
+    """C_af + ΔC_af and R_s + ΔR_s must stay > 0.
+
+    True value = nominal (1 + s · model_mismatch + mismatch[p]) + Σ faults · nominal.
+    """
     for target in MULTIPLICATIVE_TARGETS:
-        floor = 1.0 + _MISMATCH_SIGN[_NOMINAL_FIELD[target]] * mismatch
+        floor = (1.0 + _MISMATCH_SIGN[_NOMINAL_FIELD[target]] * mismatch
+                 + getattr(per_parameter, _MISMATCH_KEY[target]))
         for index, fault in enumerate(faults):
             if fault.target == target:
                 floor += fault.minimum()
@@ -154,14 +186,15 @@ def parse_scenario(table: dict, source: str) -> Scenario:
     if not isinstance(fault_list, list):
         raise ConfigError(f"fault = {fault_list!r} must be an array of tables [[fault]]", source)
     faults = tuple(_fault(item, i, source) for i, item in enumerate(fault_list))
-    _check_positive_parameters(faults, mismatch, source)
+    per_parameter = _mismatch(top, mismatch)
+    _check_positive_parameters(faults, mismatch, per_parameter, source)
     return Scenario(
         name=name, description=top.text("description", default=""),
         duration_s=top.number("duration", minimum=0.0, strict=True),
         speed_m_per_s=top.number("speed", minimum=0.0, strict=True),
         seed=seed, excitation=_excitation(sub_table(top, "excitation", True), source),
         noise=_noise(sub_table(top, "noise", False), source), faults=faults,
-        model_mismatch=mismatch, source=source)
+        model_mismatch=mismatch, mismatch=per_parameter, source=source)
 
 
 def list_scenarios() -> tuple[str, ...]:

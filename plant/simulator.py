@@ -64,8 +64,11 @@ class PlantSimulator:
         The scenario, or a shipped name / path for :func:`plant.scenario.load_scenario`.
     params : PlantParameters, optional
         Nominal plant parameters (default: ``plant/vehicle.toml``).  The truth integrated is
-        ``params.with_model_mismatch(scenario.model_mismatch)``; fault fractions are of
-        ``params`` (before mismatch).
+        ``params.with_model_mismatch(scenario.model_mismatch)
+        .with_parameter_mismatch(scenario.mismatch)`` (at most one of them is not zero);
+        fault fractions are of ``params`` (before mismatch) and add on top of the mismatched
+        truth, so the reported fault truth (ΔC_af [N/rad], ΔR_s [N m s/rad]) does not depend
+        on the mismatch.
     dt_internal_s : float
         Internal integration grid, 0 < dt ≤ 1 ms.
 
@@ -85,8 +88,10 @@ class PlantSimulator:
                               "PlantSimulator")
         self.scenario = scenario
         self.nominal_params = load_plant_parameters() if params is None else params
-        self.true_params = (self.nominal_params.with_model_mismatch(scenario.model_mismatch)
-                            if scenario.model_mismatch else self.nominal_params)
+        true_params = (self.nominal_params.with_model_mismatch(scenario.model_mismatch)
+                       if scenario.model_mismatch else self.nominal_params)
+        self.true_params = (true_params if scenario.mismatch.is_zero
+                            else true_params.with_parameter_mismatch(scenario.mismatch))
         self.dt_internal_s = float(dt_internal_s)
         self._speed = scenario.speed_m_per_s
         self._torque = scenario.excitation.torque_n_m
