@@ -28,7 +28,7 @@ import dataclasses
 import tomllib
 from pathlib import Path
 
-from plant.excitation import EXCITATION_KINDS, KIND_KEYS, ExcitationSpec
+from plant.excitation import EXCITATION_KINDS, KIND_KEYS, MAX_RANDOM_BANDWIDTH_HZ, ExcitationSpec
 from plant.faults import FAULT_SHAPES, FAULT_TARGETS, MULTIPLICATIVE_TARGETS, SHAPE_KEYS, FaultSpec
 from plant.params import MISMATCH_SIGNS, PACKAGE_DIR, ParameterMismatch, display_path
 from plant.schema import MISSING, Table, sub_table
@@ -87,6 +87,12 @@ def _excitation(table: dict, source: str) -> ExcitationSpec:
                               end_frequency_hz=t.number("f1", minimum=0.0),
                               sweep_duration_s=t.number("sweep_duration", minimum=0.0,
                                                         strict=True))
+    if kind_name == "random":
+        bandwidth = t.number("bandwidth", minimum=0.0, strict=True)
+        if bandwidth > MAX_RANDOM_BANDWIDTH_HZ:
+            raise t.fail("bandwidth", f"must be <= {MAX_RANDOM_BANDWIDTH_HZ:g} Hz")
+        return ExcitationSpec(kind="random", rms_n_m=t.number("rms", minimum=0.0, strict=True),
+                              bandwidth_hz=bandwidth, seed=t.integer("seed"))
     if kind_name == "steps":
         times, values = t.numbers("times", minimum=0.0), t.numbers("values")
         if len(values) != len(times):

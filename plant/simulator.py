@@ -94,7 +94,7 @@ class PlantSimulator:
                             else true_params.with_parameter_mismatch(scenario.mismatch))
         self.dt_internal_s = float(dt_internal_s)
         self._speed = scenario.speed_m_per_s
-        self._torque = scenario.excitation.torque_n_m
+        self._torque = scenario.excitation.torque_function(scenario.seed)
         self._faults = FaultSchedule(scenario.faults, scenario.seed)
         self._sensors = SensorModel(scenario.noise, self.true_params, scenario.seed)
         self._caf_nominal = self.nominal_params.front_cornering_stiffness_n_per_rad

@@ -109,7 +109,7 @@ BAD = [
      "fault[0].amplitude = -1.2 would make the true cornering_stiffness non-positive (total "
      "fraction -1.2 of nominal must be > -1)"),
     (replace_line('kind = "sines"', 'kind = "noise"'),
-     "excitation.kind = 'noise' must be one of 'sines', 'steps', 'chirp'"),
+     "excitation.kind = 'noise' must be one of 'sines', 'steps', 'chirp', 'random'"),
     (replace_line("phases = [0.0, 1.0]", "phases = [0.0]"),
      "excitation.phases = [0.0] must have as many entries as excitation.amplitudes (2)"),
     (replace_line("amplitudes = [1.6, 0.8]", 'amplitudes = [1.6, "x"]'),
