@@ -5,7 +5,8 @@ Schema (keys of the tables: :mod:`plant.excitation`, :mod:`plant.faults`)::
     name = "paper-fig8"          # required, non-empty
     description = "..."          # optional
     duration = 14.0              # s, > 0, required
-    speed = 7.0                  # m/s, > 0, required
+    speed = 7.0                  # m/s, > 0, required; or a profile (plant.speed):
+                                 #   speed = { times = [0.0, 6.0, 12.0], values = [5.0, 5.0, 15.0] }
     seed = 1                     # int ≥ 0, optional (default 0)
     model_mismatch = 0.0         # optional, in (-1, 1): see PlantParameters.with_model_mismatch
     [mismatch]                   # optional, instead of model_mismatch: true = nominal (1 + value)
@@ -33,6 +34,7 @@ from plant.faults import FAULT_SHAPES, FAULT_TARGETS, MULTIPLICATIVE_TARGETS, SH
 from plant.params import MISMATCH_SIGNS, PACKAGE_DIR, ParameterMismatch, display_path
 from plant.schema import MISSING, Table, sub_table
 from plant.sensors import SensorNoise
+from plant.speed import SpeedProfile, parse_speed
 from sbwbus.errors import ConfigError
 
 SCENARIO_DIR = PACKAGE_DIR / "scenarios"
@@ -52,6 +54,8 @@ class Scenario:
 
     ``model_mismatch`` (one fraction, fixed sign pattern) and ``mismatch`` (per parameter)
     are the two ways of moving the true vehicle off nominal; at most one is non-zero.
+    ``speed_m_per_s`` is the initial speed; with a ``speed_profile`` it is the profile's first
+    value and :meth:`speed_at` gives V(t).
     """
 
     name: str
@@ -64,6 +68,7 @@ class Scenario:
     faults: tuple[FaultSpec, ...] = ()
     model_mismatch: float = 0.0
     mismatch: ParameterMismatch = ParameterMismatch()
+    speed_profile: SpeedProfile | None = None
     source: str = "<scenario>"
 
     def __post_init__(self) -> None:
@@ -73,6 +78,17 @@ class Scenario:
         if self.model_mismatch and not self.mismatch.is_zero:
             raise ConfigError(f"model_mismatch = {self.model_mismatch!r} and mismatch = "
                               f"{self.mismatch.as_dict()!r} are both set: use one", self.source)
+        if self.speed_profile is not None \
+                and self.speed_m_per_s != self.speed_profile.initial_m_per_s:
+            raise ConfigError(f"speed_m_per_s = {self.speed_m_per_s!r} must be the profile's "
+                              f"initial speed {self.speed_profile.initial_m_per_s!r} (replace "
+                              f"both, or set speed_profile=None)", self.source)
+
+    def speed_at(self, t: float) -> float:
+        """Longitudinal speed V(t) [m/s] at scenario time ``t`` [s]."""
+        if self.speed_profile is None:
+            return self.speed_m_per_s
+        return self.speed_profile.at(t)
 
 
 def _excitation(table: dict, source: str) -> ExcitationSpec:
@@ -194,10 +210,11 @@ def parse_scenario(table: dict, source: str) -> Scenario:
     faults = tuple(_fault(item, i, source) for i, item in enumerate(fault_list))
     per_parameter = _mismatch(top, mismatch)
     _check_positive_parameters(faults, mismatch, per_parameter, source)
+    speed, profile = parse_speed(top.raw("speed", True), source)
     return Scenario(
         name=name, description=top.text("description", default=""),
         duration_s=top.number("duration", minimum=0.0, strict=True),
-        speed_m_per_s=top.number("speed", minimum=0.0, strict=True),
+        speed_m_per_s=speed, speed_profile=profile,
         seed=seed, excitation=_excitation(sub_table(top, "excitation", True), source),
         noise=_noise(sub_table(top, "noise", False), source), faults=faults,
         model_mismatch=mismatch, mismatch=per_parameter, source=source)

@@ -1,9 +1,10 @@
 """Plant simulator: the true vehicle of a scenario, sampled on demand.
 
 The truth is integrated on a fixed internal grid t_k = k · dt_internal (≤ 1 ms) with the
-actuator torque and the multiplicative faults zero-order held over each internal step::
+actuator torque, the multiplicative faults and the speed V(t) (:meth:`Scenario.speed_at`)
+zero-order held over each internal step::
 
-    x_{k+1} = RK4(x_k; τ_s(t_k), ΔC_af(t_k), ΔR_s(t_k))          plant.dynamics.step
+    x_{k+1} = RK4(x_k; τ_s(t_k), ΔC_af(t_k), ΔR_s(t_k), V(t_k))   plant.dynamics.step
     ΔC_af(t) = f_C(t) · C_af,nom        ΔR_s(t) = f_R(t) · R_s,nom   (fractions of nominal)
 
 so the truth does not depend on how often it is sampled.  A sample at a time between grid
@@ -93,13 +94,13 @@ class PlantSimulator:
         self.true_params = (true_params if scenario.mismatch.is_zero
                             else true_params.with_parameter_mismatch(scenario.mismatch))
         self.dt_internal_s = float(dt_internal_s)
-        self._speed = scenario.speed_m_per_s
+        self._speed_at = scenario.speed_at
         self._torque = scenario.excitation.torque_function(scenario.seed)
         self._faults = FaultSchedule(scenario.faults, scenario.seed)
         self._sensors = SensorModel(scenario.noise, self.true_params, scenario.seed)
         self._caf_nominal = self.nominal_params.front_cornering_stiffness_n_per_rad
         self._rs_nominal = self.nominal_params.steering_damping_n_m_s_per_rad
-        self._sideslip_valid = self._speed >= self.true_params.sideslip_min_speed_m_per_s
+        self._min_speed = self.true_params.sideslip_min_speed_m_per_s
         self.reset()
 
     def reset(self) -> None:
@@ -136,16 +137,17 @@ class PlantSimulator:
         if not math.isfinite(t) or t < self._last_time_s:
             raise ValueError(f"t = {t!r} must be finite and >= {self._last_time_s!r}")
         self._last_time_s = t
-        dt, params, speed = self.dt_internal_s, self.true_params, self._speed
+        dt, params, speed_at = self.dt_internal_s, self.true_params, self._speed_at
         target = math.floor(t / dt + 1.0e-9)
         x, k = self._x, self._k
         while k < target:
-            x = step(x, self._inputs(k * dt), dt, params, speed)
+            x = step(x, self._inputs(k * dt), dt, params, speed_at(k * dt))
             k += 1
         self._x, self._k = x, k
         remainder = t - k * dt
         if remainder > 1.0e-9 * dt:
-            x = step(x, self._inputs(k * dt), remainder, params, speed)
+            x = step(x, self._inputs(k * dt), remainder, params, speed_at(k * dt))
+        speed = speed_at(t)
         caf_fraction, rs_fraction = self._faults.multiplicative(t)
         yaw_fault, angle_fault = self._faults.sensor(t)
         measured = self._sensors.measure(x, yaw_fault, angle_fault)
@@ -156,7 +158,7 @@ class PlantSimulator:
             measured_sideslip_rad=measured[0], measured_yaw_rate_rad_per_s=measured[1],
             measured_steering_angle_rad=measured[2],
             measured_steering_rate_rad_per_s=measured[3],
-            sideslip_valid=self._sideslip_valid,
+            sideslip_valid=speed >= self._min_speed,
             yaw_rate_sensor_fault_rad_per_s=yaw_fault,
             steering_angle_sensor_fault_rad=angle_fault,
             cornering_stiffness_delta_n_per_rad=caf_fraction * self._caf_nominal,

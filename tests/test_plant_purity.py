@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 PLANT = Path(__file__).resolve().parent.parent / "plant"
-PURE_MODULES = ("params", "dynamics", "sensors", "faults", "excitation", "schema", "scenario",
-                "simulator")
+PURE_MODULES = ("params", "dynamics", "sensors", "faults", "excitation", "schema", "speed",
+                "scenario", "simulator")
 FORBIDDEN = {"ecu", "can", "time", "random", "logging", "socket", "threading", "datetime"}
 
 
