@@ -34,6 +34,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from plant.schema import Table
+
 EXCITATION_KINDS = ("sines", "steps", "chirp", "random")
 # Keys of an [excitation] table besides "kind": (required, optional) per kind.
 KIND_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
@@ -133,6 +135,42 @@ class ExcitationSpec:
                 phase = TWO_PI * (0.5 * (f0 + f1) * sweep + f1 * (t - sweep))
             return self.amplitude_n_m * math.sin(phase)
         raise ValueError(f"unknown excitation kind {self.kind!r}")
+
+
+def parse_excitation(table: dict, source: str) -> ExcitationSpec:
+    """Validate the ``[excitation]`` table of a scenario read from ``source``."""
+    every_key = tuple(dict.fromkeys(k for req, opt in KIND_KEYS.values() for k in req + opt))
+    kind = Table(table, "excitation.", source, ("kind",) + every_key)
+    kind_name = kind.text("kind", choices=EXCITATION_KINDS)
+    required, optional = KIND_KEYS[kind_name]
+    t = Table(table, "excitation.", source, ("kind",) + required + optional)
+    if kind_name == "chirp":
+        return ExcitationSpec(kind="chirp", amplitude_n_m=t.number("amplitude"),
+                              start_frequency_hz=t.number("f0", minimum=0.0),
+                              end_frequency_hz=t.number("f1", minimum=0.0),
+                              sweep_duration_s=t.number("sweep_duration", minimum=0.0,
+                                                        strict=True))
+    if kind_name == "random":
+        bandwidth = t.number("bandwidth", minimum=0.0, strict=True)
+        if bandwidth > MAX_RANDOM_BANDWIDTH_HZ:
+            raise t.fail("bandwidth", f"must be <= {MAX_RANDOM_BANDWIDTH_HZ:g} Hz")
+        return ExcitationSpec(kind="random", rms_n_m=t.number("rms", minimum=0.0, strict=True),
+                              bandwidth_hz=bandwidth, seed=t.integer("seed"))
+    if kind_name == "steps":
+        times, values = t.numbers("times", minimum=0.0), t.numbers("values")
+        if len(values) != len(times):
+            raise t.fail("values", f"must have as many entries as excitation.times ({len(times)})")
+        if any(b <= a for a, b in zip(times, times[1:])):
+            raise t.fail("times", "must be strictly increasing")
+        return ExcitationSpec(kind="steps", times_s=times, values_n_m=values)
+    amplitudes, frequencies = t.numbers("amplitudes"), t.numbers("frequencies", minimum=0.0)
+    phases = t.numbers("phases") if "phases" in table else (0.0,) * len(amplitudes)
+    for key, values in (("frequencies", frequencies), ("phases", phases)):
+        if len(values) != len(amplitudes):
+            raise t.fail(key, f"must have as many entries as excitation.amplitudes "
+                              f"({len(amplitudes)})")
+    return ExcitationSpec(kind="sines", amplitudes_n_m=amplitudes, frequencies_hz=frequencies,
+                          phases_rad=phases)
 
 
 REFERENCE_EXCITATION = ExcitationSpec(kind="sines", amplitudes_n_m=(1.6, 0.8),

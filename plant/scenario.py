@@ -29,7 +29,7 @@ import dataclasses
 import tomllib
 from pathlib import Path
 
-from plant.excitation import EXCITATION_KINDS, KIND_KEYS, MAX_RANDOM_BANDWIDTH_HZ, ExcitationSpec
+from plant.excitation import ExcitationSpec, parse_excitation
 from plant.faults import FAULT_SHAPES, FAULT_TARGETS, MULTIPLICATIVE_TARGETS, SHAPE_KEYS, FaultSpec
 from plant.params import MISMATCH_SIGNS, PACKAGE_DIR, ParameterMismatch, display_path
 from plant.schema import MISSING, Table, sub_table
@@ -89,41 +89,6 @@ class Scenario:
         if self.speed_profile is None:
             return self.speed_m_per_s
         return self.speed_profile.at(t)
-
-
-def _excitation(table: dict, source: str) -> ExcitationSpec:
-    every_key = tuple(dict.fromkeys(k for req, opt in KIND_KEYS.values() for k in req + opt))
-    kind = Table(table, "excitation.", source, ("kind",) + every_key)
-    kind_name = kind.text("kind", choices=EXCITATION_KINDS)
-    required, optional = KIND_KEYS[kind_name]
-    t = Table(table, "excitation.", source, ("kind",) + required + optional)
-    if kind_name == "chirp":
-        return ExcitationSpec(kind="chirp", amplitude_n_m=t.number("amplitude"),
-                              start_frequency_hz=t.number("f0", minimum=0.0),
-                              end_frequency_hz=t.number("f1", minimum=0.0),
-                              sweep_duration_s=t.number("sweep_duration", minimum=0.0,
-                                                        strict=True))
-    if kind_name == "random":
-        bandwidth = t.number("bandwidth", minimum=0.0, strict=True)
-        if bandwidth > MAX_RANDOM_BANDWIDTH_HZ:
-            raise t.fail("bandwidth", f"must be <= {MAX_RANDOM_BANDWIDTH_HZ:g} Hz")
-        return ExcitationSpec(kind="random", rms_n_m=t.number("rms", minimum=0.0, strict=True),
-                              bandwidth_hz=bandwidth, seed=t.integer("seed"))
-    if kind_name == "steps":
-        times, values = t.numbers("times", minimum=0.0), t.numbers("values")
-        if len(values) != len(times):
-            raise t.fail("values", f"must have as many entries as excitation.times ({len(times)})")
-        if any(b <= a for a, b in zip(times, times[1:])):
-            raise t.fail("times", "must be strictly increasing")
-        return ExcitationSpec(kind="steps", times_s=times, values_n_m=values)
-    amplitudes, frequencies = t.numbers("amplitudes"), t.numbers("frequencies", minimum=0.0)
-    phases = t.numbers("phases") if "phases" in table else (0.0,) * len(amplitudes)
-    for key, values in (("frequencies", frequencies), ("phases", phases)):
-        if len(values) != len(amplitudes):
-            raise t.fail(key, f"must have as many entries as excitation.amplitudes "
-                              f"({len(amplitudes)})")
-    return ExcitationSpec(kind="sines", amplitudes_n_m=amplitudes, frequencies_hz=frequencies,
-                          phases_rad=phases)
 
 
 def _noise(table: dict | None, source: str) -> SensorNoise:
@@ -215,7 +180,7 @@ def parse_scenario(table: dict, source: str) -> Scenario:
         name=name, description=top.text("description", default=""),
         duration_s=top.number("duration", minimum=0.0, strict=True),
         speed_m_per_s=speed, speed_profile=profile,
-        seed=seed, excitation=_excitation(sub_table(top, "excitation", True), source),
+        seed=seed, excitation=parse_excitation(sub_table(top, "excitation", True), source),
         noise=_noise(sub_table(top, "noise", False), source), faults=faults,
         model_mismatch=mismatch, mismatch=per_parameter, source=source)
 
