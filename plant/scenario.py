@@ -26,12 +26,15 @@ target or shape, missing required key, start ≥ end) raises
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 
 from plant.excitation import ExcitationSpec, parse_excitation
 from plant.faults import FAULT_SHAPES, FAULT_TARGETS, MULTIPLICATIVE_TARGETS, SHAPE_KEYS, FaultSpec
-from plant.params import MISMATCH_SIGNS, PACKAGE_DIR, ParameterMismatch, display_path
+from plant.params import (MISMATCH_SIGNS, PACKAGE_DIR, ParameterMismatch, check_mismatch_fraction,
+                          check_number, display_path)
 from plant.schema import MISSING, Table, sub_table
 from plant.sensors import SensorNoise
 from plant.speed import SpeedProfile, parse_speed
@@ -46,6 +49,9 @@ _MISMATCH_SIGN = dict(MISMATCH_SIGNS)
 _NOMINAL_FIELD = {"cornering_stiffness": "front_cornering_stiffness_n_per_rad",
                   "damping": "steering_damping_n_m_s_per_rad"}
 _MISMATCH_KEY = {"cornering_stiffness": "front_cornering_stiffness", "damping": "steering_damping"}
+#: The parameters :func:`sign_patterns` varies, in the order of its sign tuples.
+SIGN_PATTERN_PARAMETERS = ("mass", "yaw_inertia", "front_cornering_stiffness",
+                           "rear_cornering_stiffness")
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -218,3 +224,71 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"not valid TOML: {error}".replace("\n", " "), source) from error
     return parse_scenario(table, source)
+
+
+def sign_patterns(fraction: float) -> tuple[dict[str, float], ...]:
+    """The 16 mismatch mappings ±``fraction`` on :data:`SIGN_PATTERN_PARAMETERS`.
+
+    In ``itertools.product((+1, -1), repeat=4)`` order: the first is all ``+fraction``, the
+    last all ``-fraction``; each is a fresh ``{name: ±fraction}`` dict for
+    :func:`scenario_with` (``mismatch=``) or :meth:`PlantParameters.with_parameter_mismatch`.
+
+    Raises
+    ------
+    ConfigError
+        ``fraction`` not a finite number in (−0.5, 0.5).
+    """
+    value = check_mismatch_fraction("fraction", fraction, "sign_patterns")
+    return tuple({name: sign * value for name, sign in zip(SIGN_PATTERN_PARAMETERS, signs)}
+                 for signs in itertools.product((1, -1), repeat=len(SIGN_PATTERN_PARAMETERS)))
+
+
+def scenario_with(base: Scenario, *, speed: float | SpeedProfile | Mapping | None = None,
+                  mismatch: Mapping[str, float] | ParameterMismatch | None = None,
+                  duration: float | None = None, seed: int | None = None,
+                  name: str | None = None) -> Scenario:
+    """A copy of ``base`` with overrides, validated like a scenario file.
+
+    Parameters
+    ----------
+    speed : float or SpeedProfile or mapping, optional
+        A constant speed [m/s] > 0 (drops any profile), a :class:`~plant.speed.SpeedProfile`
+        or ``{"times": [...], "values": [...]}`` as in a file.
+    mismatch : mapping or ParameterMismatch, optional
+        Replaces ``base.mismatch`` (missing names = 0), e.g. one of :func:`sign_patterns`.
+    duration : float, optional
+        Seconds, > 0.
+    seed : int, optional
+        ≥ 0: sensor noise, random fault levels and an unseeded random excitation.
+    name : str, optional
+        Non-empty; default ``base.name``.
+
+    Raises
+    ------
+    ConfigError
+        A bad value (one line, source ``scenario_with(<base name>)``), a mismatch on a base with
+        ``model_mismatch``, or a mismatch that makes C_af or R_s non-positive under a fault.
+    """
+    source = f"scenario_with({base.name!r})"
+    changes: dict[str, object] = {}
+    if speed is not None:
+        if isinstance(speed, SpeedProfile):
+            speed = {"times": speed.times_s, "values": speed.values_m_per_s}
+        initial, profile = parse_speed(dict(speed) if isinstance(speed, Mapping) else speed,
+                                       source)
+        changes.update(speed_m_per_s=initial, speed_profile=profile)
+    if mismatch is not None:
+        changes["mismatch"] = ParameterMismatch.from_mapping(mismatch, source)
+    if duration is not None:
+        changes["duration_s"] = check_number("duration", duration, source)
+    if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ConfigError(f"seed = {seed!r} must be an integer >= 0", source)
+        changes["seed"] = seed
+    if name is not None:
+        if not isinstance(name, str) or not name.strip():
+            raise ConfigError(f"name = {name!r} must be a non-empty string", source)
+        changes["name"] = name
+    scenario = dataclasses.replace(base, **changes)
+    _check_positive_parameters(scenario.faults, scenario.model_mismatch, scenario.mismatch, source)
+    return scenario
