@@ -6,15 +6,23 @@ import dataclasses
 
 import pytest
 
-from plant.excitation import REFERENCE_EXCITATION
+from plant.excitation import REFERENCE_EXCITATION, ExcitationSpec
 from plant.faults import FaultSpec
+from plant.params import ParameterMismatch
+from plant.speed import SpeedProfile
 from plant.scenario import list_scenarios, load_scenario
 from plant.sensors import REFERENCE_NOISE, SensorNoise
 from sbwbus.errors import ConfigError
 
 BASE_NAMES = ("paper-fig6", "paper-fig8", "paper-fig9-11", "yaw-rate-step",
               "steering-angle-step", "yaw-rate-ramp", "damping-step",
-              "ill-posed-caf-delta-bias", "no-fault-60s")
+              "ill-posed-caf-delta-bias", "no-fault-60s", "speed-ramp-caf", "random-steer-caf",
+              "random-steer-no-fault", "intermittent-yaw-rate", "caf-piecewise",
+              "no-fault-mismatch", "damping-step-v12", "yaw-rate-step-v15")
+RANDOM_STEERING = ExcitationSpec(kind="random", rms_n_m=1.2, bandwidth_hz=1.5)
+# Shipped scenarios (and their -clean twins) that differ from the reference 7 m/s sines drive.
+SPEEDS = {"damping-step-v12": 12.0, "yaw-rate-step-v15": 15.0, "speed-ramp-caf": 5.0}
+EXCITATIONS = {"random-steer-caf": RANDOM_STEERING, "random-steer-no-fault": RANDOM_STEERING}
 
 GOOD = """\
 name = "t"
@@ -44,8 +52,12 @@ def test_shipped_scenarios_are_listed_and_load():
         scenario = load_scenario(name)
         assert scenario.name == name
         assert scenario.source == f"plant/scenarios/{name}.toml"
-        assert scenario.excitation == REFERENCE_EXCITATION
-        assert scenario.speed_m_per_s == 7.0
+        base = name.removesuffix("-clean")
+        assert scenario.excitation == EXCITATIONS.get(base, REFERENCE_EXCITATION)
+        assert scenario.speed_m_per_s == SPEEDS.get(base, 7.0)
+        assert (scenario.speed_profile is None) == (base != "speed-ramp-caf")
+        assert scenario.mismatch.is_zero == (base != "no-fault-mismatch")
+        assert scenario.model_mismatch == 0.0 and scenario.seed == 1
         assert scenario.noise == (SensorNoise() if name.endswith("-clean") else REFERENCE_NOISE)
 
 
@@ -71,6 +83,38 @@ def test_paper_scenarios_content():
         {"cornering_stiffness", "steering_angle_sensor"}
     assert load_scenario("yaw-rate-ramp").faults[0].shape == "ramp"
     assert load_scenario("damping-step").faults[0].amplitude == 0.4
+
+
+def test_new_scenarios_content():
+    cs = "cornering_stiffness"
+    ramp = load_scenario("speed-ramp-caf")
+    assert ramp.duration_s == 16.0
+    assert ramp.speed_profile == SpeedProfile((0.0, 6.0, 12.0), (5.0, 5.0, 15.0))
+    assert ramp.faults == (FaultSpec(cs, "step", 4.0, 14.0, amplitude=-0.3),)
+    random_caf = load_scenario("random-steer-caf")
+    assert random_caf.duration_s == 20.0
+    assert random_caf.faults == (FaultSpec(cs, "step", 4.0, 16.0, amplitude=-0.25),)
+    quiet = load_scenario("random-steer-no-fault")
+    assert quiet.duration_s == 120.0 and quiet.faults == ()
+    intermittent = load_scenario("intermittent-yaw-rate")
+    assert intermittent.duration_s == 14.0
+    assert intermittent.faults == tuple(FaultSpec("yaw_rate_sensor", "step", s, s + 1.0,
+                                                  amplitude=0.03) for s in (4.0, 7.0, 10.0))
+    piecewise = load_scenario("caf-piecewise")
+    assert piecewise.duration_s == 14.0
+    assert piecewise.faults == (FaultSpec(cs, "step", 4.0, 8.0, amplitude=-0.2),
+                                FaultSpec(cs, "step", 8.0, 12.0, amplitude=-0.4))
+    mismatch = load_scenario("no-fault-mismatch")
+    assert mismatch.duration_s == 120.0 and mismatch.faults == ()
+    assert mismatch.mismatch == ParameterMismatch(mass=0.05, yaw_inertia=0.05,
+                                                  rear_cornering_stiffness=-0.05)
+    for variant, original, speed in (("damping-step-v12", "damping-step", 12.0),
+                                     ("yaw-rate-step-v15", "yaw-rate-step", 15.0)):
+        assert dataclasses.replace(load_scenario(variant), name=original, speed_m_per_s=7.0,
+                                   description=load_scenario(original).description,
+                                   source=load_scenario(original).source) == \
+            load_scenario(original)
+        assert load_scenario(variant).speed_m_per_s == speed
 
 
 def test_load_by_path(tmp_path):
@@ -226,4 +270,4 @@ def test_unknown_shipped_name():
     with pytest.raises(ConfigError) as error:
         load_scenario("paper-fig99")
     assert str(error.value).startswith("plant/scenarios: unknown scenario 'paper-fig99' "
-                                       "(shipped: damping-step, ")
+                                       "(shipped: caf-piecewise, ")
