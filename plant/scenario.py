@@ -5,9 +5,13 @@ Schema (keys of the tables: :mod:`plant.excitation`, :mod:`plant.faults`)::
     name = "paper-fig8"          # required, non-empty
     description = "..."          # optional
     duration = 14.0              # s, > 0, required
-    speed = 7.0                  # m/s, > 0, required
+    speed = 7.0                  # m/s, > 0, required; or a profile (plant.speed):
+                                 #   speed = { times = [0.0, 6.0, 12.0], values = [5.0, 5.0, 15.0] }
     seed = 1                     # int ≥ 0, optional (default 0)
     model_mismatch = 0.0         # optional, in (-1, 1): see PlantParameters.with_model_mismatch
+    [mismatch]                   # optional, instead of model_mismatch: true = nominal (1 + value)
+                                 #   mass, yaw_inertia, front_cornering_stiffness,
+                                 #   rear_cornering_stiffness, steering_damping: each in (-0.5, 0.5)
     [excitation]                 # required
     [noise]                      # optional: sideslip, yaw_rate, steering_angle, steering_rate
                                  #           (1-sigma, SI, ≥ 0, missing = 0); omit = noise-free
@@ -22,30 +26,43 @@ target or shape, missing required key, start ≥ end) raises
 from __future__ import annotations
 
 import dataclasses
-import math
+import itertools
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 
-from plant.excitation import EXCITATION_KINDS, KIND_KEYS, ExcitationSpec
+from plant.excitation import ExcitationSpec, parse_excitation
 from plant.faults import FAULT_SHAPES, FAULT_TARGETS, MULTIPLICATIVE_TARGETS, SHAPE_KEYS, FaultSpec
-from plant.params import MISMATCH_SIGNS, PACKAGE_DIR, check_number, display_path
+from plant.params import (MISMATCH_SIGNS, PACKAGE_DIR, ParameterMismatch, check_mismatch_fraction,
+                          check_number, display_path)
+from plant.schema import MISSING, Table, sub_table
 from plant.sensors import SensorNoise
+from plant.speed import SpeedProfile, parse_speed
 from sbwbus.errors import ConfigError
 
 SCENARIO_DIR = PACKAGE_DIR / "scenarios"
-_MISSING = object()
-_TOP_KEYS = ("name", "description", "duration", "speed", "seed", "model_mismatch",
+_TOP_KEYS = ("name", "description", "duration", "speed", "seed", "model_mismatch", "mismatch",
              "excitation", "noise", "fault")
 _NOISE_KEYS = ("sideslip", "yaw_rate", "steering_angle", "steering_rate")
 _FAULT_COMMON_KEYS = ("target", "shape", "start", "end")
 _MISMATCH_SIGN = dict(MISMATCH_SIGNS)
 _NOMINAL_FIELD = {"cornering_stiffness": "front_cornering_stiffness_n_per_rad",
                   "damping": "steering_damping_n_m_s_per_rad"}
+_MISMATCH_KEY = {"cornering_stiffness": "front_cornering_stiffness", "damping": "steering_damping"}
+#: The parameters :func:`sign_patterns` varies, in the order of its sign tuples.
+SIGN_PATTERN_PARAMETERS = ("mass", "yaw_inertia", "front_cornering_stiffness",
+                           "rear_cornering_stiffness")
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class Scenario:
-    """A validated scenario; ``source`` is the file it came from (for messages)."""
+    """A validated scenario; ``source`` is the file it came from (for messages).
+
+    ``model_mismatch`` (one fraction, fixed sign pattern) and ``mismatch`` (per parameter)
+    are the two ways of moving the true vehicle off nominal; at most one is non-zero.
+    ``speed_m_per_s`` is the initial speed; with a ``speed_profile`` it is the profile's first
+    value and :meth:`speed_at` gives V(t).
+    """
 
     name: str
     description: str
@@ -56,101 +73,34 @@ class Scenario:
     noise: SensorNoise = SensorNoise()
     faults: tuple[FaultSpec, ...] = ()
     model_mismatch: float = 0.0
+    mismatch: ParameterMismatch = ParameterMismatch()
+    speed_profile: SpeedProfile | None = None
     source: str = "<scenario>"
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.mismatch, ParameterMismatch):   # a {name: fraction} mapping
+            object.__setattr__(self, "mismatch",
+                               ParameterMismatch.from_mapping(self.mismatch, self.source))
+        if self.model_mismatch and not self.mismatch.is_zero:
+            raise ConfigError(f"model_mismatch = {self.model_mismatch!r} and mismatch = "
+                              f"{self.mismatch.as_dict()!r} are both set: use one", self.source)
+        if self.speed_profile is not None \
+                and self.speed_m_per_s != self.speed_profile.initial_m_per_s:
+            raise ConfigError(f"speed_m_per_s = {self.speed_m_per_s!r} must be the profile's "
+                              f"initial speed {self.speed_profile.initial_m_per_s!r} (replace "
+                              f"both, or set speed_profile=None)", self.source)
 
-class _Table:
-    """One TOML table being validated: every read names ``prefix + key`` and the file."""
-
-    def __init__(self, table: dict, prefix: str, source: str, allowed: tuple[str, ...]) -> None:
-        self.table, self.prefix, self.source = table, prefix, source
-        for key, value in table.items():
-            if key not in allowed:
-                raise ConfigError(f"unknown key {prefix}{key} = {value!r} "
-                                  f"(allowed: {', '.join(allowed)})", source)
-
-    def raw(self, key: str, required: bool) -> object:
-        value = self.table.get(key, _MISSING)
-        if value is _MISSING and required:
-            raise ConfigError(f"missing required key {self.prefix}{key}", self.source)
-        return value
-
-    def number(self, key: str, default: float | None = None, minimum: float | None = None,
-               strict: bool = False) -> float:
-        value = self.raw(key, default is None)
-        if value is _MISSING:
-            return float(default)
-        low = -math.inf if minimum is None else minimum
-        return check_number(self.prefix + key, value, self.source, minimum=low, strict=strict)
-
-    def text(self, key: str, default: str | None = None, choices: tuple[str, ...] = ()) -> str:
-        value = self.raw(key, default is None)
-        if value is _MISSING:
-            return default
-        if not isinstance(value, str):
-            raise ConfigError(f"{self.prefix}{key} = {value!r} must be a string, "
-                              f"not {type(value).__name__}", self.source)
-        if choices and value not in choices:
-            raise ConfigError(f"{self.prefix}{key} = {value!r} must be one of "
-                              f"{', '.join(map(repr, choices))}", self.source)
-        return value
-
-    def numbers(self, key: str, minimum: float | None = None) -> tuple[float, ...]:
-        value = self.raw(key, True)
-        if not isinstance(value, list) or not value:
-            raise ConfigError(f"{self.prefix}{key} = {value!r} must be a non-empty list of "
-                              f"numbers", self.source)
-        low = -math.inf if minimum is None else minimum
-        return tuple(check_number(f"{self.prefix}{key}[{i}]", item, self.source, minimum=low,
-                                  strict=False) for i, item in enumerate(value))
-
-    def fail(self, key: str, message: str) -> ConfigError:
-        return ConfigError(f"{self.prefix}{key} = {self.table.get(key)!r} {message}",
-                           self.source)
-
-
-def _sub_table(top: _Table, key: str, required: bool) -> dict | None:
-    value = top.raw(key, required)
-    if value is _MISSING:
-        return None
-    if not isinstance(value, dict):
-        raise ConfigError(f"{key} = {value!r} must be a table [{key}]", top.source)
-    return value
-
-
-def _excitation(table: dict, source: str) -> ExcitationSpec:
-    every_key = tuple(dict.fromkeys(k for req, opt in KIND_KEYS.values() for k in req + opt))
-    kind = _Table(table, "excitation.", source, ("kind",) + every_key)
-    kind_name = kind.text("kind", choices=EXCITATION_KINDS)
-    required, optional = KIND_KEYS[kind_name]
-    t = _Table(table, "excitation.", source, ("kind",) + required + optional)
-    if kind_name == "chirp":
-        return ExcitationSpec(kind="chirp", amplitude_n_m=t.number("amplitude"),
-                              start_frequency_hz=t.number("f0", minimum=0.0),
-                              end_frequency_hz=t.number("f1", minimum=0.0),
-                              sweep_duration_s=t.number("sweep_duration", minimum=0.0,
-                                                        strict=True))
-    if kind_name == "steps":
-        times, values = t.numbers("times", minimum=0.0), t.numbers("values")
-        if len(values) != len(times):
-            raise t.fail("values", f"must have as many entries as excitation.times ({len(times)})")
-        if any(b <= a for a, b in zip(times, times[1:])):
-            raise t.fail("times", "must be strictly increasing")
-        return ExcitationSpec(kind="steps", times_s=times, values_n_m=values)
-    amplitudes, frequencies = t.numbers("amplitudes"), t.numbers("frequencies", minimum=0.0)
-    phases = t.numbers("phases") if "phases" in table else (0.0,) * len(amplitudes)
-    for key, values in (("frequencies", frequencies), ("phases", phases)):
-        if len(values) != len(amplitudes):
-            raise t.fail(key, f"must have as many entries as excitation.amplitudes "
-                              f"({len(amplitudes)})")
-    return ExcitationSpec(kind="sines", amplitudes_n_m=amplitudes, frequencies_hz=frequencies,
-                          phases_rad=phases)
+    def speed_at(self, t: float) -> float:
+        """Longitudinal speed V(t) [m/s] at scenario time ``t`` [s]."""
+        if self.speed_profile is None:
+            return self.speed_m_per_s
+        return self.speed_profile.at(t)
 
 
 def _noise(table: dict | None, source: str) -> SensorNoise:
     if table is None:
         return SensorNoise()
-    t = _Table(table, "noise.", source, _NOISE_KEYS)
+    t = Table(table, "noise.", source, _NOISE_KEYS)
     sigma = [t.number(key, default=0.0, minimum=0.0) for key in _NOISE_KEYS]
     return SensorNoise(*sigma)
 
@@ -159,10 +109,10 @@ def _fault(table: object, index: int, source: str) -> FaultSpec:
     prefix = f"fault[{index}]."
     if not isinstance(table, dict):
         raise ConfigError(f"fault[{index}] = {table!r} must be a table [[fault]]", source)
-    shape = _Table(table, prefix, source, _FAULT_COMMON_KEYS + tuple(
+    shape = Table(table, prefix, source, _FAULT_COMMON_KEYS + tuple(
         sorted({k for keys in SHAPE_KEYS.values() for k in keys}))).text("shape",
                                                                          choices=FAULT_SHAPES)
-    t = _Table(table, prefix, source, _FAULT_COMMON_KEYS + SHAPE_KEYS[shape])
+    t = Table(table, prefix, source, _FAULT_COMMON_KEYS + SHAPE_KEYS[shape])
     target = t.text("target", choices=FAULT_TARGETS)
     start, end = t.number("start", minimum=0.0), t.number("end", minimum=0.0)
     if start >= end:
@@ -180,11 +130,26 @@ def _fault(table: object, index: int, source: str) -> FaultSpec:
     return FaultSpec(target=target, shape=shape, start_s=start, end_s=end, **extra)
 
 
+def _mismatch(top: Table, legacy: float) -> ParameterMismatch:
+    table = sub_table(top, "mismatch", False)
+    if table is None:
+        return ParameterMismatch()
+    if "model_mismatch" in top.table:
+        raise ConfigError(f"mismatch = {table!r} and model_mismatch = {legacy!r} are both given: "
+                          f"use one ([mismatch] per parameter, or the legacy model_mismatch)",
+                          top.source)
+    return ParameterMismatch.from_mapping(table, top.source)
+
+
 def _check_positive_parameters(faults: tuple[FaultSpec, ...], mismatch: float,
-                               source: str) -> None:
-    """C_af + ΔC_af and R_s + ΔR_s must stay > 0 (true value = nominal (1 + s · mismatch))."""
+                               per_parameter: ParameterMismatch, source: str) -> None:
+    """C_af + ΔC_af and R_s + ΔR_s must stay > 0.
+
+    True value = nominal (1 + s · model_mismatch + mismatch[p]) + Σ faults · nominal.
+    """
     for target in MULTIPLICATIVE_TARGETS:
-        floor = 1.0 + _MISMATCH_SIGN[_NOMINAL_FIELD[target]] * mismatch
+        floor = (1.0 + _MISMATCH_SIGN[_NOMINAL_FIELD[target]] * mismatch
+                 + getattr(per_parameter, _MISMATCH_KEY[target]))
         for index, fault in enumerate(faults):
             if fault.target == target:
                 floor += fault.minimum()
@@ -198,30 +163,32 @@ def _check_positive_parameters(faults: tuple[FaultSpec, ...], mismatch: float,
 
 def parse_scenario(table: dict, source: str) -> Scenario:
     """Validate a parsed scenario TOML ``table`` read from ``source`` (name used in messages)."""
-    top = _Table(table, "", source, _TOP_KEYS)
+    top = Table(table, "", source, _TOP_KEYS)
     name = top.text("name")
     if not name.strip():
         raise top.fail("name", "must not be empty")
     seed = top.raw("seed", False)
-    seed = 0 if seed is _MISSING else seed
+    seed = 0 if seed is MISSING else seed
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError(f"seed = {seed!r} must be an integer >= 0", source)
     mismatch = top.number("model_mismatch", default=0.0, minimum=-1.0, strict=True)
     if mismatch >= 1.0:
         raise top.fail("model_mismatch", "must be < 1")
     fault_list = top.raw("fault", False)
-    fault_list = [] if fault_list is _MISSING else fault_list
+    fault_list = [] if fault_list is MISSING else fault_list
     if not isinstance(fault_list, list):
         raise ConfigError(f"fault = {fault_list!r} must be an array of tables [[fault]]", source)
     faults = tuple(_fault(item, i, source) for i, item in enumerate(fault_list))
-    _check_positive_parameters(faults, mismatch, source)
+    per_parameter = _mismatch(top, mismatch)
+    _check_positive_parameters(faults, mismatch, per_parameter, source)
+    speed, profile = parse_speed(top.raw("speed", True), source)
     return Scenario(
         name=name, description=top.text("description", default=""),
         duration_s=top.number("duration", minimum=0.0, strict=True),
-        speed_m_per_s=top.number("speed", minimum=0.0, strict=True),
-        seed=seed, excitation=_excitation(_sub_table(top, "excitation", True), source),
-        noise=_noise(_sub_table(top, "noise", False), source), faults=faults,
-        model_mismatch=mismatch, source=source)
+        speed_m_per_s=speed, speed_profile=profile,
+        seed=seed, excitation=parse_excitation(sub_table(top, "excitation", True), source),
+        noise=_noise(sub_table(top, "noise", False), source), faults=faults,
+        model_mismatch=mismatch, mismatch=per_parameter, source=source)
 
 
 def list_scenarios() -> tuple[str, ...]:
@@ -257,3 +224,71 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"not valid TOML: {error}".replace("\n", " "), source) from error
     return parse_scenario(table, source)
+
+
+def sign_patterns(fraction: float) -> tuple[dict[str, float], ...]:
+    """The 16 mismatch mappings ±``fraction`` on :data:`SIGN_PATTERN_PARAMETERS`.
+
+    In ``itertools.product((+1, -1), repeat=4)`` order: the first is all ``+fraction``, the
+    last all ``-fraction``; each is a fresh ``{name: ±fraction}`` dict for
+    :func:`scenario_with` (``mismatch=``) or :meth:`PlantParameters.with_parameter_mismatch`.
+
+    Raises
+    ------
+    ConfigError
+        ``fraction`` not a finite number in (−0.5, 0.5).
+    """
+    value = check_mismatch_fraction("fraction", fraction, "sign_patterns")
+    return tuple({name: sign * value for name, sign in zip(SIGN_PATTERN_PARAMETERS, signs)}
+                 for signs in itertools.product((1, -1), repeat=len(SIGN_PATTERN_PARAMETERS)))
+
+
+def scenario_with(base: Scenario, *, speed: float | SpeedProfile | Mapping | None = None,
+                  mismatch: Mapping[str, float] | ParameterMismatch | None = None,
+                  duration: float | None = None, seed: int | None = None,
+                  name: str | None = None) -> Scenario:
+    """A copy of ``base`` with overrides, validated like a scenario file.
+
+    Parameters
+    ----------
+    speed : float or SpeedProfile or mapping, optional
+        A constant speed [m/s] > 0 (drops any profile), a :class:`~plant.speed.SpeedProfile`
+        or ``{"times": [...], "values": [...]}`` as in a file.
+    mismatch : mapping or ParameterMismatch, optional
+        Replaces ``base.mismatch`` (missing names = 0), e.g. one of :func:`sign_patterns`.
+    duration : float, optional
+        Seconds, > 0.
+    seed : int, optional
+        ≥ 0: sensor noise, random fault levels and an unseeded random excitation.
+    name : str, optional
+        Non-empty; default ``base.name``.
+
+    Raises
+    ------
+    ConfigError
+        A bad value (one line, source ``scenario_with(<base name>)``), a mismatch on a base with
+        ``model_mismatch``, or a mismatch that makes C_af or R_s non-positive under a fault.
+    """
+    source = f"scenario_with({base.name!r})"
+    changes: dict[str, object] = {}
+    if speed is not None:
+        if isinstance(speed, SpeedProfile):
+            speed = {"times": speed.times_s, "values": speed.values_m_per_s}
+        initial, profile = parse_speed(dict(speed) if isinstance(speed, Mapping) else speed,
+                                       source)
+        changes.update(speed_m_per_s=initial, speed_profile=profile)
+    if mismatch is not None:
+        changes["mismatch"] = ParameterMismatch.from_mapping(mismatch, source)
+    if duration is not None:
+        changes["duration_s"] = check_number("duration", duration, source)
+    if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ConfigError(f"seed = {seed!r} must be an integer >= 0", source)
+        changes["seed"] = seed
+    if name is not None:
+        if not isinstance(name, str) or not name.strip():
+            raise ConfigError(f"name = {name!r} must be a non-empty string", source)
+        changes["name"] = name
+    scenario = dataclasses.replace(base, **changes)
+    _check_positive_parameters(scenario.faults, scenario.model_mismatch, scenario.mismatch, source)
+    return scenario
