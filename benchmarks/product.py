@@ -5,9 +5,12 @@ valid: the benchmark scenarios keep the INS sideslip valid) and calls
 :meth:`ecu.fdi.core.EcuCore.step`.  Fed from a :class:`benchmarks.recording.PlantRun`, it makes the
 same decisions as :func:`sbwsim.lockstep.run_lockstep` on that scenario and seed.
 
-Its detection statistic for the threshold sweep is the fault-free hypothesis score ``S_empty``
-of :class:`ecu.fdi.diagnosis.HypothesisBank` over ``detection_threshold`` (detection is
-``S_empty > detection_threshold``).
+Its detection statistic for the threshold sweep is the largest CUSUM statistic of the sequential
+test, ``max_j W_j`` over the fault hypotheses (``core.diagnosis.scores``, index 0 -- no fault --
+unused), over the detection threshold ``h_detect`` (``core.diagnosis.thresholds.detect``; the
+core detects at ``max_j W_j >= h_detect``).  Negative statistics are reported as 0.  A multiplier
+``c`` of this normalised statistic is the threshold ``c h_detect``, i.e. another declared
+``DecisionTuning.false_alarms_per_hour``.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from ecu.fdi.model import FAULT_NAMES
 
 
 class EcuMethod:
-    """The ECU core (SMO + hypothesis bank + monitors) as a benchmark method.
+    """The ECU core (SMO + hypothesis filter bank + sequential test) as a benchmark method.
 
     Parameters
     ----------
@@ -34,7 +37,7 @@ class EcuMethod:
     """
 
     name = "ecu-smo"
-    channels = ("s_empty",)
+    channels = ("w_max",)
 
     def __init__(self, calibration: EcuCalibration | None = None, template: EcuCore | None = None,
                  tuning: CoreTuning = CoreTuning()) -> None:
@@ -44,8 +47,7 @@ class EcuMethod:
             template = EcuCore(calibration, tuning)
         self.core = copy.deepcopy(template)
         self.period_s = self.core.period_s
-        self._threshold = self.core.tuning.diagnosis.detection_threshold
-        self._empty = self.core.bank.hypotheses.index(())
+        self._threshold = self.core.diagnosis.thresholds.detect
         self.candidates: tuple[str, ...] = ()
         self.channel_statistics = np.ones(1)
         self.detection_statistic = 0.0
@@ -55,7 +57,8 @@ class EcuMethod:
         out = self.core.step(EcuInputs(float(y[0]), float(y[1]), float(y[2]), float(y[3]),
                                        torque, speed, valid=True))
         self.candidates = out.candidates
-        score = float(self.core.bank.scores[self._empty])
+        scores = getattr(self.core.diagnosis, "scores", None)       # set by the first reset
+        score = max(float(np.max(scores[1:])), 0.0) if scores is not None else 0.0
         self.channel_statistics = np.array([score])
         self.detection_statistic = score / self._threshold
         return (tuple(int(out.states[name]) for name in FAULT_NAMES),

@@ -36,7 +36,7 @@ from benchmarks.baselines.decision import DebouncedStates, normalised_maximum, o
 from benchmarks.baselines.kalman_chi2 import PROCESS_NOISE
 from ecu.calibration import EcuCalibration
 from ecu.fdi.model import FAULT_NAMES, SbwModel
-from ecu.fdi.monitor import MonitorTuning
+from benchmarks.baselines.debounce import MonitorTuning
 
 #: Random-walk intensities [unit / sqrt(s)] of dC_af, dR_s, f_gamma, f_delta.
 RANDOM_WALK = (150.0, 18.0, 0.02, 0.0012)

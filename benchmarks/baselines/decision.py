@@ -1,12 +1,12 @@
-"""Threshold decisions of the baselines, debounced exactly like the ECU.
+"""Threshold decisions of the baselines, with their own fixed-window debounce.
 
 Every baseline computes, per period, a vector of non-negative *channel statistics* ``s_i[k]``
 (eq. 22: reconstructed magnitudes ``|f_i|``; AKF: ``|theta_i| / sigma_i``; KF: the windowed
 normalised innovation squared).  Channel ``i`` indicates when ``s_i[k] > h_i``; the indication of
-each fault goes through the ECU's own :class:`ecu.fdi.monitor.FaultMonitor` (``suspected`` at once,
-``confirmed`` after ``confirm_s`` of the same indication, ``ok`` after ``clear_s`` without), so
-:func:`ecu.metrics.score` sees baseline states with the ECU's semantics.  Nothing is indicated
-during the first ``settle_s`` (the ECU's filters settle for 3 s too).
+each fault goes through :class:`benchmarks.baselines.debounce.FaultMonitor` (the ECU's former
+fixed-window monitor: ``suspected`` at once, ``confirmed`` after ``confirm_s`` of the same
+indication, ``ok`` after ``clear_s`` without), so :func:`ecu.metrics.score` sees baseline states
+with the ECU's state numbers.  Nothing is indicated during the first ``settle_s``.
 
 Thresholds come from fault-free runs (:func:`calibrate_thresholds`): with
 ``L_i = max_{k >= settle} s_i[k]`` the peak of channel ``i`` after settling,
@@ -14,7 +14,8 @@ Thresholds come from fault-free runs (:func:`calibrate_thresholds`): with
 run.  That is stricter than the ≤ 0.1 confirmed false alarms / min of the targets, on purpose:
 :func:`ecu.metrics.score` detects at the first state that is not ``ok``, so a threshold that only
 avoids *confirmed* alarms lets ``suspected`` flicker in noise and makes every detection delay 0.
-The ECU at its shipped ``detection_threshold`` meets the same rule (see the sweep).
+The ECU's sequential test derives its threshold from a declared false-alarm rate instead (see
+:mod:`ecu.fdi.decision` and the sweep).
 """
 
 from __future__ import annotations
@@ -24,16 +25,17 @@ import math
 import numpy as np
 
 from ecu.fdi.model import FAULT_NAMES
-from ecu.fdi.monitor import FaultMonitor, FaultState, Indication, MonitorTuning
+from benchmarks.baselines.debounce import FaultMonitor, Indication, MonitorTuning
+from ecu.fdi.monitor import FaultState
 
-#: Settling time without verdicts [s] (as ``ecu.fdi.core.CoreTuning.settle_s``).
+#: Settling time without verdicts [s] (the baselines' filters settle first).
 SETTLE_S = 3.0
 #: Threshold margin over the highest fault-free peak.
 THRESHOLD_MARGIN = 1.1
 
 
 class DebouncedStates:
-    """Per-fault states from per-period indications (``FaultMonitor`` of the ECU, not slowed)."""
+    """Per-fault states from per-period indications (:class:`FaultMonitor`, not slowed)."""
 
     def __init__(self, period_s: float, settle_s: float = SETTLE_S,
                  tuning: MonitorTuning = MonitorTuning()) -> None:

@@ -32,7 +32,7 @@ import scipy.linalg
 from benchmarks.baselines.decision import DebouncedStates, ok_states
 from ecu.calibration import EcuCalibration
 from ecu.fdi.model import FAULT_NAMES, SbwModel
-from ecu.fdi.monitor import MonitorTuning
+from benchmarks.baselines.debounce import MonitorTuning
 
 #: Process noise intensity q per state [unit / sqrt(s)]: beta, gamma, delta, delta_dot.
 PROCESS_NOISE = (1e-3, 1e-3, 1e-4, 1e-2)

@@ -30,7 +30,7 @@ import numpy as np
 from benchmarks.baselines.decision import DebouncedStates, normalised_maximum, ok_states
 from ecu.calibration import EcuCalibration
 from ecu.fdi.model import FAULT_NAMES, SbwModel
-from ecu.fdi.monitor import MonitorTuning
+from benchmarks.baselines.debounce import MonitorTuning
 from ecu.fdi.observer import ObserverDesign, SlidingModeObserver
 
 #: delta_f of eq. (24): "a small positive scalar" (regressors are ~0.05 rad and ~0.1 rad/s).
