@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import math
 
 import numpy as np
 
-from ecu.fdi.bank import BankTuning
+from ecu.fdi.bank import BankTuning, hypotheses
 from ecu.fdi.decision import DecisionTuning
 from ecu.fdi.diagnosis import FaultDiagnosis, Verdict
 from ecu.fdi.isolability import fault_set_posedness
@@ -88,6 +89,30 @@ def speed_grid(calibration: EcuCalibration) -> np.ndarray:
     return np.linspace(grid.min_m_per_s, grid.min_m_per_s + (count - 1) * grid.step_m_per_s, count)
 
 
+@dataclasses.dataclass(frozen=True)
+class SpeedTables:
+    """Everything speed-dependent, for every grid speed: model family, observer gains, posedness."""
+
+    grid: SpeedGrid
+    designs: tuple[ObserverDesign, ...]
+    ill_posed: np.ndarray          # (speeds, hypotheses) bool, read-only
+
+
+@functools.lru_cache(maxsize=4)
+def speed_tables(calibration: EcuCalibration) -> SpeedTables:
+    """The :class:`SpeedTables` of a calibration (a pure function of it, memoised per process:
+    cores built from the same calibration share the read-only tables)."""
+    speeds = speed_grid(calibration)
+    period = calibration.observer.period_s
+    grid = SpeedGrid(calibration, speeds, period)
+    models = [SbwModel.from_calibration(calibration, v) for v in speeds]
+    designs = tuple(ObserverDesign.design(model, calibration.observer, calibration.source) for model in models)
+    ill = np.array([[len(h) > 1 and not fault_set_posedness(model, h).well_posed for h in hypotheses()]
+                    for model in models])
+    ill.setflags(write=False)
+    return SpeedTables(grid, designs, ill)
+
+
 class EcuCore:
     """The FDI core at a fixed period; the period travels with the calibration."""
 
@@ -96,20 +121,13 @@ class EcuCore:
         self.period_s = calibration.observer.period_s
         bank_tuning = tuning.bank or calibration.bank_tuning()
         self.decision_tuning = tuning.decision or calibration.decision_tuning()
-        speeds = speed_grid(calibration)
-        self.grid = SpeedGrid(calibration, speeds, self.period_s)
-        models = [SbwModel.from_calibration(calibration, v) for v in speeds]
-        self.designs = [ObserverDesign.design(model, calibration.observer, calibration.source) for model in models]
-        self.diagnosis = FaultDiagnosis(self.grid, np.zeros((speeds.size, 11), dtype=bool), bank_tuning,
-                                        self.decision_tuning, (calibration.vehicle.front_cornering_stiffness_n_per_rad,
-                                                               calibration.steering.damping_n_m_s_per_rad))
-        hypotheses = self.diagnosis.hypotheses
-        ill = np.array([[bool(h) and not fault_set_posedness(model, h).well_posed for h in hypotheses]
-                        for model in models])
-        self.diagnosis._ill_posed = ill
-        self.ill_posed = ill
-        self.diagnosis.bank.friction_n_m = calibration.steering.coulomb_friction_n_m
-        self.diagnosis.bank.friction_band_rad_per_s = calibration.steering.friction_band_rad_per_s
+        tables = speed_tables(calibration)
+        self.grid, self.designs, self.ill_posed = tables.grid, tables.designs, tables.ill_posed
+        steering = calibration.steering
+        self.diagnosis = FaultDiagnosis(self.grid, self.ill_posed, bank_tuning, self.decision_tuning,
+                                        (calibration.vehicle.front_cornering_stiffness_n_per_rad,
+                                         steering.damping_n_m_s_per_rad),
+                                        (steering.coulomb_friction_n_m, steering.friction_band_rad_per_s))
         self._max_coast = max(0, int(round(self.decision_tuning.max_coast_s / self.period_s)))
         self.speed_m_per_s = calibration.vehicle.speed_m_per_s
         self._grid_index = -1

@@ -59,11 +59,12 @@ class FaultDiagnosis:
     """Bank + sequential test + state rules; pure, one call per period."""
 
     def __init__(self, grid: SpeedGrid, ill_posed: np.ndarray, bank: BankTuning, decision: DecisionTuning,
-                 nominal_multiplicative: tuple[float, float]) -> None:
-        """``ill_posed[g, j]``: hypothesis j is not well posed at grid speed g."""
+                 nominal_multiplicative: tuple[float, float], friction: tuple[float, float] = (0.0, 1.0)) -> None:
+        """``ill_posed[g, j]``: hypothesis j is not well posed at grid speed g; ``nominal_multiplicative``
+        = (C_af [N/rad], R_s [N m s/rad]); ``friction`` = (F_c [N m], tanh band [rad/s])."""
         self.grid = grid
         self.period_s = grid.period_s
-        self.bank = FilterBank(bank, grid.period_s)
+        self.bank = FilterBank(bank, grid.period_s, *friction)
         self.hypotheses = self.bank.hypotheses
         self.tuning = decision
         self.thresholds = Thresholds.from_rates(decision, len(self.hypotheses), grid.period_s)
