@@ -52,6 +52,8 @@ REQUIRED_SIGNALS: Mapping[str, Mapping[str, str]] = MappingProxyType({
     "InsSideslip": {"Sideslip": "sideslip_rad", "SideslipValid": "sideslip_valid"},
     "InsSpeed": {"VehicleSpeed": "speed_m_per_s"},
 })
+#: Messages whose samples the filters integrate: a period without a new good frame of each is coasted.
+MEASUREMENT_MESSAGES = frozenset({"SasSteering", "SasTorque", "YrsYawRate", "InsSideslip"})
 ECU_NODE = "SBW_ECU"
 #: Tolerance of the timeout comparison [s]: above the rounding of tick times on an epoch time
 #: base (a replayed log: t0 + k * period, ~1.8e9 s, spacing 2.4e-7 s), far below a period.
@@ -138,7 +140,7 @@ class MessageRx:
     """Receive state of one input message: E2E, last good values, timeout, flags."""
 
     __slots__ = ("codec", "timeout_s", "checker", "crc", "counter", "values", "last_good_s",
-                 "timed_out", "_limits", "_protected")
+                 "timed_out", "fresh", "_limits", "_protected")
 
     def __init__(self, codec: MessageCodec, config: RxConfig) -> None:
         self.codec = codec
@@ -149,6 +151,7 @@ class MessageRx:
         self.values: tuple[float, ...] | None = None
         self.last_good_s: float | None = None     # the first supervision starts the clock
         self.timed_out = False
+        self.fresh = False                        # a good frame since the last period's read
         self._limits = tuple((spec.minimum, spec.maximum) for spec in codec.signals)
         self._protected = codec.protected
 
@@ -182,6 +185,7 @@ class MessageRx:
         self.values = values
         self.last_good_s = now_s
         self.timed_out = False
+        self.fresh = True
         return True
 
     def supervise(self, now_s: float, counters: RxCounters) -> None:
@@ -261,15 +265,19 @@ class InputReceiver:
         counters = self.counters
         values: dict[str, float] = {}
         valid = True
+        fresh = True
         for name, fields in self._fields:
             rx = self.messages[name]
             rx.supervise(now_s, counters)
             valid = valid and rx.valid
+            if name in MEASUREMENT_MESSAGES:
+                fresh = fresh and rx.fresh
+            rx.fresh = False
             data = rx.values
             for index, field in fields:
                 values[field] = math.nan if data is None else float(data[index])
         sideslip_valid = values.pop("sideslip_valid") == 1.0
-        return EcuInputs(valid=valid and sideslip_valid, **values)
+        return EcuInputs(valid=valid and sideslip_valid, fresh=fresh, **values)
 
     def flags(self) -> dict[str, tuple[bool, bool, bool]]:
         """``{message: (timeout, crc_error, counter_error)}`` of the current period."""

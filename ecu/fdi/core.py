@@ -135,6 +135,7 @@ class EcuCore:
         self._z: np.ndarray | None = None
         self._torque: float | None = None
         self._coasted = 0
+        self._status = ObserverStatus.INIT
         self._last = Verdict({name: FaultState.OK for name in FAULT_NAMES}, dict.fromkeys(FAULT_NAMES, 0.0), (),
                              False, ())
 
@@ -160,7 +161,7 @@ class EcuCore:
         if math.isfinite(speed) and speed > 1.0:
             self.speed_m_per_s = speed
         if not (inputs.valid and finite and inputs.fresh):
-            return self._coast()
+            return self._coast(held=not (inputs.valid and finite))
         self._coasted = 0
         self._select_observer(self.speed_m_per_s)
         if self._z is None or not self.diagnosis.started:
@@ -177,12 +178,16 @@ class EcuCore:
             status = ObserverStatus.SLIDING if out.sliding else ObserverStatus.REACHING
         self._torque = inputs.torque_command_n_m
         self._z = z_next
+        self._status = status
         last = self._last
         return EcuOutputs(dict(last.states), dict(last.magnitudes), last.candidates, status,
                           tuple(float(v) for v in z), last.detected)
 
-    def _coast(self) -> EcuOutputs:
-        """Inputs missing or invalid: predict through a short gap, hold (and restart later) beyond."""
+    def _coast(self, held: bool) -> EcuOutputs:
+        """Inputs missing or invalid: predict through a short gap, hold (and restart later) beyond.
+
+        The status is ``HOLDING`` while an input is invalid (or the gap outlasts the coast), else
+        the last status (a period without a new sample is not an input fault)."""
         last = self._last
         if self.diagnosis.started and self._torque is not None and self._coasted < self._max_coast:
             self._coasted += 1
@@ -194,5 +199,8 @@ class EcuCore:
             self.diagnosis.started = False
             self._z = None
             self._torque = None
-        return EcuOutputs(dict(last.states), dict(last.magnitudes), last.candidates, ObserverStatus.HOLDING,
-                          (0.0, 0.0, 0.0, 0.0), last.detected)
+            held = True
+        status = ObserverStatus.HOLDING if held else self._status
+        estimate = (0.0, 0.0, 0.0, 0.0) if held or self._z is None else tuple(float(v) for v in self._z)
+        return EcuOutputs(dict(last.states), dict(last.magnitudes), last.candidates, status, estimate,
+                          last.detected)
