@@ -209,3 +209,125 @@ def test_mapping_errors_name_the_source():
     with pytest.raises(ConfigError) as info:
         calibration_from_mapping({"vehicle": {}}, "<flag --calibration>")
     assert str(info.value).startswith("<flag --calibration>: ")
+
+
+# ------------------------------------------- [tolerance] [bank] [decision] [speed_grid] sections
+
+NEW_SECTIONS = ("tolerance", "bank", "decision", "speed_grid")
+
+
+def test_shipped_new_sections_load_as_floats_and_tuples():
+    cal = load_calibration()
+    for section in (cal.tolerance, cal.bank, cal.decision, cal.speed_grid):
+        for field in dataclasses.fields(section):
+            value = getattr(section, field.name)
+            for item in (value if isinstance(value, tuple) else (value,)):
+                assert isinstance(item, float) and math.isfinite(item), field.name
+    assert len(cal.bank.state_noise_per_sqrt_s) == 4 and len(cal.bank.sensor_drift_prior_sigma) == 2
+    assert len(cal.decision.minimum_fault) == 4
+    assert all(0.0 < getattr(cal.tolerance, f.name) < 0.5 for f in dataclasses.fields(cal.tolerance))
+    assert 1.0 <= cal.speed_grid.min_m_per_s < cal.speed_grid.max_m_per_s
+
+
+def test_tunings_carry_the_calibrated_values():
+    cal = load_calibration()
+    bank, decision = cal.bank_tuning(), cal.decision_tuning()
+    assert bank.measurement_sigma == cal.noise.as_tuple()
+    assert bank.tolerance == (cal.tolerance.mass, cal.tolerance.yaw_inertia, cal.tolerance.rear_cornering_stiffness,
+                              cal.tolerance.front_cornering_stiffness, cal.tolerance.steering_damping)
+    assert bank.state_noise_per_sqrt_s == cal.bank.state_noise_per_sqrt_s
+    assert bank.fault_prior_sigma == cal.bank.fault_prior_sigma
+    assert bank.fault_walk_per_sqrt_s == cal.bank.fault_walk_per_sqrt_s
+    assert bank.sensor_drift_prior_sigma == cal.bank.sensor_drift_prior_sigma
+    assert bank.sensor_drift_walk_per_sqrt_s == cal.bank.sensor_drift_walk_per_sqrt_s
+    for field in dataclasses.fields(cal.decision):
+        assert getattr(decision, field.name) == getattr(cal.decision, field.name), field.name
+
+
+@pytest.mark.parametrize("section, anchor", [("tolerance", "steering_damping"), ("bank", "state_noise_per_sqrt_s"),
+                                             ("decision", "horizon_s"), ("speed_grid", "step_m_per_s")])
+def test_unknown_key_in_new_sections(tmp_path, section, anchor):
+    pattern = re.compile(rf"^({re.escape(anchor)}\s*=.*)$", re.MULTILINE)
+    text = pattern.sub(r"\1\nsurplus_knob = 42.5", shipped_text(), count=1)
+    msg = load_error(write_variant(tmp_path, text))
+    assert "unknown key" in msg and f"{section}.surplus_knob" in msg and "42.5" in msg
+
+
+@pytest.mark.parametrize("line, key, shown, expect", [
+    ('mass = "5 %"', "tolerance.mass", "'5 %'", "number"),
+    ("horizon_s = true", "decision.horizon_s", "True", "number"),
+    ('min_m_per_s = "3"', "speed_grid.min_m_per_s", "'3'", "number"),
+    ("state_noise_per_sqrt_s = 0.001", "bank.state_noise_per_sqrt_s", "0.001", "list of 4"),
+    ("fault_prior_sigma = [0.1, 0.05, 0.5]", "bank.fault_prior_sigma", "[0.1, 0.05, 0.5]", "list of 4"),
+    ("sensor_drift_prior_sigma = [0.1, 0.01, 0.1]", "bank.sensor_drift_prior_sigma", "[0.1, 0.01, 0.1]", "list of 2"),
+    ("minimum_fault = [0.01, '0.003', 0.15, 0.2]", "decision.minimum_fault", "'0.003'", "number"),
+    ("fault_walk_per_sqrt_s = [0.001, 0.001, false, 0.02]", "bank.fault_walk_per_sqrt_s", "False", "number"),
+])
+def test_wrong_type_in_new_sections(tmp_path, line, key, shown, expect):
+    name = line.partition("=")[0].strip()
+    msg = load_error(write_variant(tmp_path, replace_line(shipped_text(), name, line)))
+    assert key in msg and shown in msg and expect in msg
+
+
+@pytest.mark.parametrize("line, key, shown", [
+    ("front_cornering_stiffness = nan", "tolerance.front_cornering_stiffness", "nan"),
+    ("false_alarms_per_hour = inf", "decision.false_alarms_per_hour", "inf"),
+    ("max_m_per_s = nan", "speed_grid.max_m_per_s", "nan"),
+    ("state_noise_per_sqrt_s = [1.0e-3, nan, 1.0e-4, 5.0e-3]", "bank.state_noise_per_sqrt_s", "nan"),
+    ("minimum_fault = [0.01, 0.003, -inf, 0.2]", "decision.minimum_fault", "-inf"),
+])
+def test_non_finite_in_new_sections(tmp_path, line, key, shown):
+    name = line.partition("=")[0].strip()
+    msg = load_error(write_variant(tmp_path, replace_line(shipped_text(), name, line)))
+    assert key in msg and shown in msg and "finite" in msg
+
+
+@pytest.mark.parametrize("line, key, shown, bound", [
+    ("mass = 0.0", "tolerance.mass", "0.0", "(0, 0.5)"),
+    ("yaw_inertia = 0.5", "tolerance.yaw_inertia", "0.5", "(0, 0.5)"),
+    ("rear_cornering_stiffness = -0.05", "tolerance.rear_cornering_stiffness", "-0.05", "(0, 0.5)"),
+    ("mis_isolation_probability = 1.0", "decision.mis_isolation_probability", "1.0", "(0, 1)"),
+    ("mis_isolation_probability = 0", "decision.mis_isolation_probability", "0", "(0, 1)"),
+    ("false_alarms_per_hour = 0.0", "decision.false_alarms_per_hour", "0.0", "> 0"),
+    ("false_clears_per_hour = -1.0", "decision.false_clears_per_hour", "-1.0", "> 0"),
+    ("horizon_s = 0.0", "decision.horizon_s", "0.0", "> 0"),
+    ("max_coast_s = -0.1", "decision.max_coast_s", "-0.1", ">= 0"),
+    ("minimum_fault = [0.01, 0.0, 0.15, 0.2]", "decision.minimum_fault", "[0.01, 0.0, 0.15, 0.2]", "> 0"),
+    ("fault_prior_sigma = [0.1, 0.05, 0.5, 0.0]", "bank.fault_prior_sigma", "[0.1, 0.05, 0.5, 0.0]", "> 0"),
+    ("fault_walk_per_sqrt_s = [0.001, -0.001, 0.005, 0.02]", "bank.fault_walk_per_sqrt_s",
+     "[0.001, -0.001, 0.005, 0.02]", ">= 0"),
+    ("sensor_drift_prior_sigma = [0.0, 0.01]", "bank.sensor_drift_prior_sigma", "[0.0, 0.01]", "> 0"),
+    ("sensor_drift_walk_per_sqrt_s = [0.02, -0.005]", "bank.sensor_drift_walk_per_sqrt_s", "[0.02, -0.005]", ">= 0"),
+    ("step_m_per_s = 0.0", "speed_grid.step_m_per_s", "0.0", "> 0"),
+    ("min_m_per_s = 0.5", "speed_grid.min_m_per_s", "0.5", ">= 1"),
+    ("min_m_per_s = 40.0", "speed_grid.min_m_per_s", "40.0", "< speed_grid.max_m_per_s"),
+    ("step_m_per_s = 0.01", "speed_grid.step_m_per_s", "0.01", "limit 400"),
+])
+def test_out_of_range_in_new_sections(tmp_path, line, key, shown, bound):
+    name = line.partition("=")[0].strip()
+    msg = load_error(write_variant(tmp_path, replace_line(shipped_text(), name, line)))
+    assert key in msg and shown in msg and bound in msg
+
+
+def test_zero_walks_and_coast_are_allowed(tmp_path):
+    text = replace_line(shipped_text(), "fault_walk_per_sqrt_s", "fault_walk_per_sqrt_s = [0.0, 0.0, 0.0, 0.0]")
+    text = replace_line(text, "max_coast_s", "max_coast_s = 0")
+    cal = load_calibration(write_variant(tmp_path, text))
+    assert cal.bank.fault_walk_per_sqrt_s == (0.0, 0.0, 0.0, 0.0) and cal.decision.max_coast_s == 0.0
+
+
+@pytest.mark.parametrize("section", NEW_SECTIONS)
+def test_missing_new_section(tmp_path, section):
+    text = shipped_text()
+    start = text.index(f"\n[{section}]")
+    following = text.find("\n[", start + 1)
+    text = text[:start] + (text[following:] if following >= 0 else "\n")
+    msg = load_error(write_variant(tmp_path, text))
+    assert "missing section" in msg and section in msg
+
+
+@pytest.mark.parametrize("key, section", [("steering_damping", "tolerance"), ("sensor_drift_walk_per_sqrt_s", "bank"),
+                                          ("separation_window_s", "decision"), ("max_m_per_s", "speed_grid")])
+def test_missing_key_in_new_sections(tmp_path, key, section):
+    msg = load_error(write_variant(tmp_path, replace_line(shipped_text(), key, "")))
+    assert "missing key" in msg and f"{section}.{key}" in msg
