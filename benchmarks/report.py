@@ -66,8 +66,9 @@ whose fault got `confirmed` before its end; *rmse* = RMS of (reconstructed − t
 isolation to the end over the peak |true| (median over isolated runs); *FA/min* = confirmations of
 faults that were not active, per minute (mean over runs); *wrong* = runs with at least one such
 confirmation (a misisolation during a fault counts); *not_isol* = runs that at least once named the fault
-among the candidates of a not-isolable report (transient ones at a fault onset included).  Baseline states go through the ECU's own
-`FaultMonitor` (suspected at once, confirmed after 0.5 s, 3 s settling).
+among the candidates of a not-isolable report (transient ones at a fault onset included).  Baseline states go through their own
+fixed-window debounce (`benchmarks.baselines.debounce`, the ECU's former `FaultMonitor`: suspected
+at once, confirmed after 0.5 s, 3 s settling); the ECU decides with its sequential test.
 
 **Baseline thresholds.** Calibrated on `no-fault-60s` with seeds disjoint from the evaluation
 seeds: 1.1 × the highest peak of each channel after settling, so no calibration run ever leaves
@@ -75,7 +76,8 @@ seeds: 1.1 × the highest peak of each channel after settling, so no calibration
 that only avoids confirmed alarms lets `suspected` flicker and makes every delay 0).
 
 **Sweep.** Each method's scalar detection statistic (1 = its operating threshold; the ECU's is the
-fault-free hypothesis score over its `detection_threshold`) is re-thresholded at multipliers
+largest CUSUM statistic `max_j W_j` over its `h_detect`, so a multiplier c is another declared
+false-alarm rate) is re-thresholded at multipliers
 10⁻⁴…4 of it: an alarm is the statistic above the threshold for the 0.5 s confirmation window; FA rate
 over the `no-fault-60s` runs, delay from the fault start of `paper-fig8` (isolation plays no part).
 """

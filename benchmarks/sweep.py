@@ -1,11 +1,11 @@
 """Detection delay against false-alarm rate as a method's detection threshold varies.
 
 Every method exposes a scalar detection statistic ``s[k]`` normalised so that 1 is its operating
-threshold (:mod:`benchmarks.baselines.decision`; the ECU: ``S_empty / detection_threshold``).
+threshold (:mod:`benchmarks.baselines.decision`; the ECU: ``max_j W_j / h_detect``).
 For a multiplier ``c`` of the operating threshold:
 
 * an *alarm* is an episode of ``s > c`` lasting at least the confirmation window ``w``
-  (``confirm_s`` of the monitor, 0.5 s) that starts after the settling time;
+  (``confirm_s`` of the baselines' debounce, 0.5 s) that starts after the settling time;
 * false-alarm rate: alarms per minute over the fault-free runs (``no-fault-60s``);
 * detection delay: on a faulty run (``paper-fig8``), the start of the first alarm at or after the
   fault start minus the fault start (an episode already running counts from the fault start and

@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 
 import numpy as np
@@ -74,8 +75,8 @@ def _random_operations(bank: FilterBank, rng: np.random.Generator, y: np.ndarray
     if rng.random() < 0.05:                             # the end filters of a verdict
         verdict = int(rng.integers(1, h))
         rows = (bank.end_fresh,) if rng.random() < 0.7 else (bank.end, bank.end_fresh)
-        bank.seed_end(bank.active[verdict - 1], verdict, bank.mean[bank.null].copy(),
-                      bank.cov[bank.null].copy(), rows)
+        bank.seed_end(bank.active[verdict - 1], verdict, bank.mean[bank.null].copy(), rows)
+        bank.seed_hold(bank.active[verdict - 1], (bank.end_hold_fresh,))
     if rng.random() < 0.05:                             # the relevel filters of a verdict
         verdict = int(rng.integers(1, h))
         bank.hypothesis_of[bank.relevel] = verdict
@@ -116,16 +117,20 @@ def _equivalence(grid: SpeedGrid, steps: int, seed: int) -> None:
         _random_operations(bank, rng, y)
         mean, cov = bank.mean.copy(), bank.cov.copy()
         hypothesis_of, gain_mask = bank.hypothesis_of.copy(), bank.gain_mask.copy()
+        in_use = getattr(bank, "in_use", mean.shape[0])            # rows the bank advances
+        previous = (bank.loglik.copy(), bank.info_gain.copy(),
+                    getattr(bank, "innovation", np.zeros((mean.shape[0], 4))).copy())
         if rng.random() < 0.02:                                     # a coasted period: predict only
             bank.predict(torque, family)
-            ref_mean, ref_cov = oracle.predict(mean, cov, hypothesis_of, torque, family)
+            ref_mean, ref_cov = oracle.predict(mean[:in_use], cov[:in_use], hypothesis_of[:in_use], torque, family)
+            ref_mean, ref_cov = np.concatenate([ref_mean, mean[in_use:]]), np.concatenate([ref_cov, cov[in_use:]])
             for f in range(mean.shape[0]):
                 assert _relative(bank.mean[f], ref_mean[f]) <= REL, (k, f, "predicted mean")
                 assert _relative(bank.cov[f], ref_cov[f]) <= REL, (k, f, "predicted cov")
             coasts += 1
             continue
         bank.step(y, torque, family)
-        _check(bank, oracle.step(mean, cov, hypothesis_of, gain_mask, y, torque, family), k)
+        _check(bank, oracle.step(mean, cov, hypothesis_of, gain_mask, y, torque, family, in_use, previous), k)
     assert coasts > 0
     assert np.all(np.isfinite(bank.mean)) and np.all(np.isfinite(bank.cov))
 

@@ -132,7 +132,17 @@ class ReferenceBank:
         return (np.array([o[0] for o in out]), np.array([o[1] for o in out]), np.array([o[2] for o in out]),
                 np.array([o[3] for o in out]), np.array([o[4] for o in out]))
 
-    def step(self, mean, cov, hypothesis_of, gain_mask, y, torque, family):
-        """One period from the given filter states: ``(mean, cov, loglik, info_gain, innovation)``."""
-        mean, cov = self.predict(mean, cov, hypothesis_of, torque, family)
-        return self.update(mean, cov, gain_mask, y)
+    def step(self, mean, cov, hypothesis_of, gain_mask, y, torque, family, in_use=None, previous=None):
+        """One period from the given filter states: ``(mean, cov, loglik, info_gain, innovation)``.
+
+        Only filters ``0 .. in_use-1`` are advanced (all when None); the others keep their state
+        and the ``previous = (loglik, info_gain, innovation)`` of their last update."""
+        n = mean.shape[0] if in_use is None else in_use
+        m, c = self.predict(mean[:n], cov[:n], hypothesis_of[:n], torque, family)
+        m, c, loglik, info, nu = self.update(m, c, gain_mask[:n], y)
+        if n == mean.shape[0]:
+            return m, c, loglik, info, nu
+        old_loglik, old_info, old_nu = previous
+        return (np.concatenate([m, mean[n:]]), np.concatenate([c, cov[n:]]),
+                np.concatenate([loglik, old_loglik[n:]]), np.concatenate([info, old_info[n:]]),
+                np.concatenate([nu, old_nu[n:]]))
