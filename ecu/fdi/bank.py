@@ -29,8 +29,9 @@ Roles (rows of the arrays): ``0`` the no-fault filter; ``1..H-1`` the *active* f
 fault hypothesis (running since its estimated onset); ``H..2H-2`` the *fresh* filter of each
 hypothesis, re-seeded every period from the no-fault filter (a fault starting now); ``2H-1`` the
 *end* filter (the verdict's hypothesis with its faults gone since the estimated end) and ``2H``
-its fresh twin; ``2H+1`` the *relevel* filter (the verdict's hypothesis with its magnitudes
-refitted since an estimated level change) and ``2H+2`` its fresh twin.  Pure numpy, no I/O.
+its fresh twin, with the *hold* pair they are measured against (the verdict's magnitudes held);
+then the *relevel* pair (the verdict's hypothesis with its magnitudes refitted since an estimated
+level change) with its own hold pair.  Pure numpy, no I/O.
 """
 
 from __future__ import annotations
@@ -101,13 +102,20 @@ class FilterBank:
         self.hypotheses = hypotheses()
         h = len(self.hypotheses)
         self.count = h
-        self.null, self.end, self.end_fresh = 0, 2 * h - 1, 2 * h
-        self.relevel, self.relevel_fresh = 2 * h + 1, 2 * h + 2
+        self.null = 0
         self.active = np.arange(1, h)
         self.fresh = np.arange(h, 2 * h - 1)
-        n_filters = 2 * h + 3
+        base = 2 * h - 1
+        # challengers of the verdict, each a (continuing, fresh) pair, and the "hold" pair each is
+        # measured against (the verdict's magnitudes held, as certain as a fault-free system)
+        self.end, self.end_fresh, self.end_hold, self.end_hold_fresh = base, base + 1, base + 2, base + 3
+        self.relevel, self.relevel_fresh = base + 4, base + 5
+        self.relevel_hold, self.relevel_hold_fresh = base + 6, base + 7
+        self.confident = np.array([self.end, self.end_fresh, self.end_hold, self.end_hold_fresh,
+                                   self.relevel_hold, self.relevel_hold_fresh])
+        n_filters = base + 8
         # hypothesis of each filter row (the relevel filters take the verdict's when armed)
-        self.hypothesis_of = np.concatenate(([0], np.arange(1, h), np.arange(1, h), [0, 0, 0, 0]))
+        self.hypothesis_of = np.concatenate(([0], np.arange(1, h), np.arange(1, h), np.zeros(8, dtype=int)))
         self._r = np.diag(np.square(tuning.measurement_sigma))
         self._h = np.zeros((4, N_STATE))
         self._h[:, X] = np.eye(4)
@@ -134,6 +142,8 @@ class FilterBank:
         self.cov = np.zeros((n_filters, N_STATE, N_STATE))
         self.gain_mask = np.ones((n_filters, N_STATE))
         self.loglik = np.zeros(n_filters)
+        self.innovation = np.zeros((n_filters, 4))
+        self.challengers_armed = True
         self.info_gain = np.zeros((n_filters, N_STATE))
         self._eye = np.eye(N_STATE)
 
@@ -158,21 +168,24 @@ class FilterBank:
         idx = np.arange(N_STATE)
         self.cov[fresh[:, None], idx, idx] += self._onset[1:]
 
-    def seed_end(self, source: int, verdict: int, baseline_mean: np.ndarray, baseline_cov: np.ndarray,
-                 rows: tuple[int, ...]) -> None:
-        """End filters ``rows`` := filter ``source`` with the faults of ``verdict`` gone: sensor
-        faults fixed at 0, multiplicative faults back to the no-fault ``baseline``."""
+    def seed_end(self, source: int, verdict: int, baseline_mean: np.ndarray, rows: tuple[int, ...]) -> None:
+        """End filters ``rows`` := "the faults of ``verdict`` are gone": the state estimate of filter
+        ``source`` (the verdict's), its multiplicative faults back to the no-fault ``baseline``, its
+        sensor faults 0, and the no-fault filter's covariance (as certain as a fault-free system;
+        the verdict's own covariance carries the fault's uncertainty and would blur the test)."""
         for row in rows:
             self.mean[row] = self.mean[source]
-            self.cov[row] = self.cov[source]
+            self.cov[row] = self.cov[self.null]
             for k in np.flatnonzero(self.fault_mask[verdict]):
-                self.cov[row, k, :] = 0.0
-                self.cov[row, :, k] = 0.0
-                if k >= 9:
-                    self.mean[row, k] = 0.0                 # level and drift of a sensor fault
-                else:
-                    self.mean[row, k] = baseline_mean[k]
-                    self.cov[row, k, k] = baseline_cov[k, k]
+                self.mean[row, k] = 0.0 if k >= 9 else baseline_mean[k]
+
+    def seed_hold(self, source: int, rows: tuple[int, ...]) -> None:
+        """Hold filters ``rows`` := filter ``source``'s estimate, magnitudes included, held fixed,
+        with the no-fault filter's covariance: "the faults stay as estimated"."""
+        for row in rows:
+            self.mean[row] = self.mean[source]
+            self.cov[row] = self.cov[self.null]
+            self.hypothesis_of[row] = 0
 
     def seed_relevel(self, source: int, verdict: int, rows: tuple[int, ...]) -> None:
         """Relevel filters ``rows`` := filter ``source`` with the onset prior added to the faults
@@ -188,12 +201,18 @@ class FilterBank:
         self.cov[destination] = self.cov[source]
 
     # -------------------------------------------------------------------- step
+    @property
+    def in_use(self) -> int:
+        """Rows ``0 .. in_use-1`` are advanced: the verdict's challengers only while armed."""
+        return self.mean.shape[0] if self.challengers_armed else self.end
+
     def predict(self, torque_n_m: float, family: DiscreteFamily) -> None:
         """Time update of every filter over one period (alone: coast through a short input gap).
 
         ``u = [tau_s, tau_f]`` per filter, the friction ``tau_f = F_c tanh(delta_dot_hat / band)``
         on the filter's own steering-rate estimate."""
-        mean, cov = self.mean, self.cov
+        n = self.in_use
+        mean, cov = self.mean[:n], self.cov[:n]
         x_hat, p_hat = mean[:, X], mean[:, P]
         u = np.empty((mean.shape[0], 2))
         u[:, 0] = torque_n_m
@@ -207,21 +226,22 @@ class FilterBank:
         jac[:, X, P] = sens
         jac[:, 9, 11] = jac[:, 10, 12] = self.period_s          # f+ = f + T f'
         cov_pred = jac @ cov @ jac.transpose(0, 2, 1)               # P- = F P F^T + Q
-        cov_pred[:, _DIAG, _DIAG] += self._q[self.hypothesis_of]
+        cov_pred[:, _DIAG, _DIAG] += self._q[self.hypothesis_of[:n]]
         mean[:, X] = x_pred
         mean[:, F] += self.period_s * mean[:, DF]
-        self.cov = cov_pred
+        self.cov[:n] = cov_pred
 
     def update(self, y: np.ndarray) -> None:
         """Measurement update of every filter with ``y = x + M_s f + v``; sets ``loglik``."""
-        mean, cov_pred = self.mean, self.cov
+        n = self.in_use
+        mean, cov_pred = self.mean[:n], self.cov[:n]
         innovation = y - mean[:, X]                                 # nu = y - (x- + M_s f-)
         innovation[:, 1] -= mean[:, 9]
         innovation[:, 2] -= mean[:, 10]
         pht = cov_pred @ self._h.T                                  # P- H^T
         s_matrix = self._h @ pht + self._r                          # S = H P- H^T + R
         s_inv = np.linalg.inv(s_matrix)
-        gain = (pht @ s_inv) * self.gain_mask[:, :, None]           # K (consider rows masked)
+        gain = (pht @ s_inv) * self.gain_mask[:n, :, None]          # K (consider rows masked)
         mean += np.einsum("fab,fb->fa", gain, innovation)           # s+ = s- + K nu
         a = self._eye - gain @ self._h                              # Joseph form, valid for any K
         cov_new = a @ cov_pred @ a.transpose(0, 2, 1) + gain @ self._r @ gain.transpose(0, 2, 1)
@@ -230,12 +250,12 @@ class FilterBank:
         before = cov_pred[:, _DIAG, _DIAG]
         after = cov_new[:, _DIAG, _DIAG]
         with np.errstate(divide="ignore", invalid="ignore"):
-            self.info_gain = np.where((before > 0.0) & (after > 0.0), 1.0 / after - 1.0 / before, 0.0)
-        self.cov = cov_new
+            self.info_gain[:n] = np.where((before > 0.0) & (after > 0.0), 1.0 / after - 1.0 / before, 0.0)
+        self.cov[:n] = cov_new
         mahalanobis = np.einsum("fa,fab,fb->f", innovation, s_inv, innovation)
         _, logdet = np.linalg.slogdet(s_matrix)
-        self.loglik = -0.5 * (mahalanobis + logdet + 4.0 * _LOG_2PI)  # l = log N(nu; 0, S)
-        self.innovation = innovation
+        self.loglik[:n] = -0.5 * (mahalanobis + logdet + 4.0 * _LOG_2PI)  # l = log N(nu; 0, S)
+        self.innovation[:n] = innovation
 
     def step(self, y_next: np.ndarray, torque_n_m: float, family: DiscreteFamily) -> None:
         """One period: predict under the mean torque and update with ``y[k+1]``."""

@@ -121,7 +121,8 @@ class FaultDiagnosis:
         elif not frozen:
             self.baseline = None
         bank.gain_mask[bank.null, P] = 0.0 if frozen else 1.0
-        bank.gain_mask[bank.end, P] = bank.gain_mask[bank.end_fresh, P] = 0.0
+        bank.gain_mask[bank.confident[:, None], np.arange(4, 9)] = 0.0
+        bank.challengers_armed = self.detected
         bank.step(y, torque_n_m, family)
         self.k += 1
         loglik = bank.loglik
@@ -146,6 +147,7 @@ class FaultDiagnosis:
             if self.verdict:
                 bank.hypothesis_of[bank.relevel] = self.verdict
                 bank.seed_relevel(bank.active[self.verdict - 1], self.verdict, (bank.relevel_fresh,))
+                bank.seed_hold(bank.active[self.verdict - 1], (bank.relevel_hold_fresh,))
         return verdict
 
     # -------------------------------------------------------------- decisions
@@ -158,10 +160,12 @@ class FaultDiagnosis:
             self.end_reference = reference
         else:
             active = bank.active[reference - 1]
-            score, restart = cusum_restart(self.end_score, bank.loglik[bank.end] - bank.loglik[active],
-                                           bank.loglik[bank.end_fresh] - bank.loglik[active])
+            ll = bank.loglik
+            score, restart = cusum_restart(self.end_score, ll[bank.end] - ll[bank.end_hold],
+                                           ll[bank.end_fresh] - ll[bank.end_hold_fresh])
             if restart:
                 bank.copy(bank.end, bank.end_fresh)
+                bank.copy(bank.end_hold, bank.end_hold_fresh)
             self.end_score = float(score)
             if self.end_score >= th.clear:
                 return self._clear(best)
@@ -200,10 +204,12 @@ class FaultDiagnosis:
         the verdict's filter; at ``h_isolate`` (and ``h_isolate`` better than "gone") the
         verdict's filter restarts its magnitudes from there."""
         bank, th = self.bank, self.thresholds
-        score, restart = cusum_restart(self.relevel_score, bank.loglik[bank.relevel] - bank.loglik[active],
-                                       bank.loglik[bank.relevel_fresh] - bank.loglik[active])
+        ll = bank.loglik
+        score, restart = cusum_restart(self.relevel_score, ll[bank.relevel] - ll[bank.relevel_hold],
+                                       ll[bank.relevel_fresh] - ll[bank.relevel_hold_fresh])
         if restart:
             bank.copy(bank.relevel, bank.relevel_fresh)
+            bank.copy(bank.relevel_hold, bank.relevel_hold_fresh)
         self.relevel_score = float(score)
         if self.relevel_score >= th.isolate and self.relevel_score - self.end_score >= th.isolate:
             bank.copy(active, bank.relevel)
@@ -318,8 +324,10 @@ class FaultDiagnosis:
 
     def _seed_end(self, reference: int) -> None:
         bank = self.bank
-        baseline = self.baseline if self.baseline is not None else (bank.mean[bank.null], bank.cov[bank.null])
-        bank.seed_end(bank.active[reference - 1], reference, baseline[0], baseline[1], (bank.end_fresh,))
+        baseline = self.baseline[0] if self.baseline is not None else bank.mean[bank.null]
+        source = bank.active[reference - 1]
+        bank.seed_end(source, reference, baseline, (bank.end_fresh,))
+        bank.seed_hold(source, (bank.end_hold_fresh,))
 
     def _grid_index(self, speed_m_per_s: float) -> int:
         i, w = self.grid.index(speed_m_per_s)
