@@ -11,6 +11,10 @@ from an existing ``--out`` (after a change of the page layout) without running a
 
 from __future__ import annotations
 
+from sbwbus.blas import limit_threads
+
+limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
+
 import argparse
 import os
 import shlex

@@ -19,6 +19,10 @@ calibration or a bus load past 100 % (one line on stderr); 3 when the bus cannot
 
 from __future__ import annotations
 
+from sbwbus.blas import limit_threads
+
+limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
+
 import argparse
 import sys
 import threading

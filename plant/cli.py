@@ -12,6 +12,10 @@ scenario's end (or ``--duration``), SIGINT or SIGTERM.  Bus flags and exit statu
 
 from __future__ import annotations
 
+from sbwbus.blas import limit_threads
+
+limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
+
 import argparse
 import dataclasses
 import sys

@@ -15,6 +15,10 @@ Exit status: 0 done, 2 bad scenario, calibration or flag (one line on stderr), 3
 
 from __future__ import annotations
 
+from sbwbus.blas import limit_threads
+
+limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
+
 import argparse
 import dataclasses
 import math

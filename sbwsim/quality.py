@@ -21,6 +21,10 @@ is a TOML file written to a temporary directory and run by path.
 
 from __future__ import annotations
 
+from sbwbus.blas import limit_threads
+
+limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
+
 import argparse
 import concurrent.futures
 import dataclasses
