@@ -76,7 +76,7 @@ def _random_operations(bank: FilterBank, rng: np.random.Generator, y: np.ndarray
         verdict = int(rng.integers(1, h))
         rows = (bank.end_fresh,) if rng.random() < 0.7 else (bank.end, bank.end_fresh)
         bank.seed_end(bank.active[verdict - 1], verdict, bank.mean[bank.null].copy(), rows)
-        bank.seed_hold(bank.active[verdict - 1], (bank.end_hold_fresh,))
+        bank.seed_hold(bank.active[verdict - 1], verdict, (bank.end_hold_fresh,))
     if rng.random() < 0.05:                             # the relevel filters of a verdict
         verdict = int(rng.integers(1, h))
         bank.hypothesis_of[bank.relevel] = verdict

@@ -179,13 +179,17 @@ class FilterBank:
             for k in np.flatnonzero(self.fault_mask[verdict]):
                 self.mean[row, k] = 0.0 if k >= 9 else baseline_mean[k]
 
-    def seed_hold(self, source: int, rows: tuple[int, ...]) -> None:
-        """Hold filters ``rows`` := filter ``source``'s estimate, magnitudes included, held fixed,
-        with the no-fault filter's covariance: "the faults stay as estimated"."""
+    def seed_hold(self, source: int, verdict: int, rows: tuple[int, ...]) -> None:
+        """Hold filters ``rows`` := "the faults of ``verdict`` stay": filter ``source``'s estimate,
+        the no-fault filter's covariance (as certain as a fault-free system about everything
+        else), the source's own variance on the verdict's fault states (their estimate is still
+        uncertain) and the verdict's random walks (the faults may keep moving)."""
         for row in rows:
             self.mean[row] = self.mean[source]
             self.cov[row] = self.cov[self.null]
-            self.hypothesis_of[row] = 0
+            self.hypothesis_of[row] = verdict
+            for k in np.flatnonzero(self.fault_mask[verdict]):
+                self.cov[row, k, k] = self.cov[source, k, k]
 
     def seed_relevel(self, source: int, verdict: int, rows: tuple[int, ...]) -> None:
         """Relevel filters ``rows`` := filter ``source`` with the onset prior added to the faults

@@ -122,6 +122,11 @@ class FaultDiagnosis:
             self.baseline = None
         bank.gain_mask[bank.null, P] = 0.0 if frozen else 1.0
         bank.gain_mask[bank.confident[:, None], np.arange(4, 9)] = 0.0
+        if self.verdict:                  # the hold filters learn the verdict's magnitudes
+            learn = np.flatnonzero(bank.fault_mask[self.verdict])
+            for row in (bank.end_hold, bank.end_hold_fresh, bank.relevel_hold, bank.relevel_hold_fresh):
+                bank.gain_mask[row, learn] = 1.0
+                bank.hypothesis_of[row] = self.verdict
         bank.challengers_armed = self.detected
         bank.step(y, torque_n_m, family)
         self.k += 1
@@ -147,7 +152,7 @@ class FaultDiagnosis:
             if self.verdict:
                 bank.hypothesis_of[bank.relevel] = self.verdict
                 bank.seed_relevel(bank.active[self.verdict - 1], self.verdict, (bank.relevel_fresh,))
-                bank.seed_hold(bank.active[self.verdict - 1], (bank.relevel_hold_fresh,))
+                bank.seed_hold(bank.active[self.verdict - 1], self.verdict, (bank.relevel_hold_fresh,))
         return verdict
 
     # -------------------------------------------------------------- decisions
@@ -291,10 +296,12 @@ class FaultDiagnosis:
             if name in _NOMINAL_KEYS:
                 i = _NOMINAL_KEYS[name]
                 theta = float(bank.mean[row, k] - baseline[k])          # relative change since onset
-                # expected separation from "gone" over the horizon: 1/2 theta^2 I_rate H
+                # expected separation from "gone" over the horizon for a fault of the confirmed size
+                # or at least the declared minimum: 1/2 max(|theta|, g_min)^2 I_rate H
                 gain = float(bank.info_gain[row, k])
                 self.info_rate[i] += self._a_rate * (gain / self.period_s - self.info_rate[i])
-                separation = 0.5 * theta * theta * self.info_rate[i] * self.tuning.horizon_s
+                size = max(abs(theta), self._min_fault[FAULT_NAMES.index(name)])
+                separation = 0.5 * size * size * self.info_rate[i] * self.tuning.horizon_s
                 if self.unexcited[name]:
                     self.unexcited[name] = separation < th.clear
                 else:
@@ -327,7 +334,7 @@ class FaultDiagnosis:
         baseline = self.baseline[0] if self.baseline is not None else bank.mean[bank.null]
         source = bank.active[reference - 1]
         bank.seed_end(source, reference, baseline, (bank.end_fresh,))
-        bank.seed_hold(source, (bank.end_hold_fresh,))
+        bank.seed_hold(source, reference, (bank.end_hold_fresh,))
 
     def _grid_index(self, speed_m_per_s: float) -> int:
         i, w = self.grid.index(speed_m_per_s)
