@@ -1,4 +1,4 @@
-"""``python -m benchmarks.rates [--quick] [--jobs N] [--json PATH] [--doc PATH]``: achieved against declared rates.
+"""``python -m benchmarks.rates [--quick] [--jobs N] [--json PATH] [--doc PATH] [--render-only]``: achieved rates.
 
 The thresholds of the sequential test (:mod:`ecu.fdi.decision`) are derived from the rates
 declared in ``ecu/calibration.toml`` ``[decision]``; this Monte-Carlo benchmark measures the rates
@@ -30,7 +30,8 @@ time inside [start, end + 1 s) of this injection.  The achieved probability is t
 injections with one, with the exact (Clopper-Pearson) 95 % interval.
 
 A row PASSes when the point estimate is at most the declared value; the interval is reported
-either way, and a row is *demonstrated* only when its upper bound is at most the declared value.
+either way, a row is *demonstrated* only when its upper bound is at most the declared value, and
+a FAIL is *significant* when even its lower bound is above it.
 Nothing is tuned here: a violated rate is reported, never corrected.
 
 Seeded (the seeds are in the JSON), 10 ms period, runs in a process pool (``--jobs``); the numbers
@@ -44,8 +45,8 @@ import argparse
 import concurrent.futures
 import dataclasses
 import hashlib
+import json
 import math
-import os
 import shlex
 import subprocess
 import sys
@@ -364,7 +365,13 @@ def _ci(pair: list[float]) -> str:
 
 
 def _verdict(row: dict) -> str:
-    return ("PASS" if row["pass"] else "FAIL") + (" (demonstrated)" if row["demonstrated"] else "")
+    """PASS / FAIL on the point estimate; *demonstrated*: upper bound <= declared; *significant*:
+    a FAIL whose lower bound is above the declared value too."""
+    declared, lower = ((row["declared_per_hour"], row["detections"]["ci95_per_hour"][0]) if "detections" in row
+                       else (row["declared"], row["ci95"][0]))
+    if row["pass"]:
+        return "PASS (demonstrated)" if row["demonstrated"] else "PASS"
+    return "FAIL (significant)" if lower > declared else "FAIL"
 
 
 def false_alarm_table(rows: list[dict], markdown: bool = False) -> str:
@@ -425,8 +432,10 @@ def markdown(document: dict) -> str:
         "**(product)** are the shipped calibration; the others exist to put the thresholds where "
         "their achieved rate can be measured.", "",
         "A row **PASS**es when the achieved point estimate is at most the declared value; it is "
-        "*demonstrated* only when the upper end of the exact 95 % interval is too.  Nothing here "
+        "*demonstrated* only when the upper end of the exact 95 % interval is too, and a FAIL is "
+        "*significant* when even the lower end is above the declared value.  Nothing here "
         "tunes a threshold: a violation is reported as measured.", "",
+        _summary(fa_rows, mi_rows), "",
         "## False alarms per hour of fault-free driving", "",
         false_alarm_table(fa_rows, markdown=True), "",
         "*Detections* are every maximal span in which some fault state is not `ok` "
@@ -464,6 +473,7 @@ def markdown(document: dict) -> str:
     if product_mi:
         lines += [_product_mi_note(product_mi), ""]
     lines += _per_scenario(mi_rows)
+    lines += _wrong_events(document.get("records", []))
     lines += ["## Seeds and reproduction", "",
               "Every number above comes from `benchmarks/rates.json` of the same run (the per-run records, the "
               "seeds and the plan are there); the run is deterministic for a commit and calibration, whatever "
@@ -477,6 +487,31 @@ def _seeds(seeds: list[int]) -> str:
         return f"{seeds[0]}–{seeds[-1]}"
     return ", ".join(str(s) for s in seeds)
 
+
+
+def _summary(fa_rows: list[dict], mi_rows: list[dict]) -> str:
+    """One generated paragraph: the product rows and every violated declared value."""
+    def name(row):
+        return (f"false alarms {_g(row['declared_per_hour'])} /h" if "detections" in row
+                else f"mis-isolation {_g(row['declared'])}")
+
+    def achieved(row):
+        return (f"{_g(row['detections']['per_hour'])} /h" if "detections" in row else _g(row["fraction"]))
+
+    def upper(row):
+        return (f"{_g(row['detections']['ci95_per_hour'][1])} /h" if "detections" in row else _g(row["ci95"][1]))
+    rows = fa_rows + mi_rows
+    parts = ["**Summary.** Product rows: " + "; ".join(
+        f"{name(r)}: achieved {achieved(r)} (95 % upper bound {upper(r)}), {_verdict(r)}"
+        for r in rows if r["product"]) + "."]
+    failed = [r for r in rows if not r["pass"]]
+    if failed:
+        parts.append("Violated (point estimate above the declared value): " + "; ".join(
+            f"{name(r)}: achieved {achieved(r)}{' (significant)' if _verdict(r).endswith('(significant)') else ''}"
+            for r in failed) + ".")
+    else:
+        parts.append("No declared value is violated.")
+    return "  ".join(parts)
 
 
 def _rows_text(rows: dict) -> str:
@@ -529,6 +564,25 @@ def _source_split(rows: list[dict]) -> list[str]:
                                                f"({s['runs']} runs)")
         lines.append(f"| {_g(r['declared_per_hour'])}{' (product)' if r['product'] else ''} | {cells[0]} | {cells[1]} |")
     return lines + [""]
+
+
+def _wrong_events(records: list[dict]) -> list[str]:
+    """Every run of the mis-isolation study with a wrong confirmation: which fault, how long after the onset."""
+    lines = []
+    for r in records:
+        if r["spec"]["study"] != MI or not r["wrong_total"]:
+            continue
+        def onset(t: float) -> float:          # the latest injection start at or before t
+            return max((i["start"] for i in r["injections"] if i["start"] <= t),
+                       default=min(i["start"] for i in r["injections"]))
+        events = ", ".join(f"`{e['target']}` at {e['time']:.2f} s (onset + {e['time'] - onset(e['time']):.2f} s)"
+                           for e in r["wrong_events"])
+        more = f" and {r['wrong_total'] - len(r['wrong_events'])} more" if r["wrong_total"] > len(r["wrong_events"]) else ""
+        lines.append(f"| {_g(r['spec']['declared'])} | `{r['label']}` | {events}{more} |")
+    if not lines:
+        return ["No run of the mis-isolation study confirmed a wrong fault.", ""]
+    return ["Wrong confirmations seen (declared value, run, the fault confirmed while not active):", "",
+            "| declared | run | wrong confirmations |", "| --- | --- | --- |", *lines, ""]
 
 
 def _per_scenario(rows: list[dict]) -> list[str]:
@@ -595,12 +649,24 @@ def build_parser() -> argparse.ArgumentParser:
                         help="JSON output (default benchmarks/rates.json)")
     parser.add_argument("--doc", type=Path, default=ROOT / "docs" / "rates.md", metavar="PATH",
                         help="markdown report (default docs/rates.md)")
+    parser.add_argument("--render-only", action="store_true",
+                        help="run nothing: rewrite --doc and print the tables from an existing --json")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    if args.render_only:
+        try:
+            document = json.loads(args.json.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as error:
+            print(f"benchmarks.rates: --json = {str(args.json)!r}: cannot read: {error}", file=sys.stderr)
+            return 2
+        args.doc.parent.mkdir(parents=True, exist_ok=True)
+        args.doc.write_text(markdown(document), encoding="utf-8")
+        print(console(document))
+        return 0
     started = time.perf_counter()
     # the commit that runs (before others move HEAD) and what of the code is not committed
     machine = dict(machine_info(), dirty_paths=dirty_paths(), dirty_diff_sha256=dirty_diff_sha256())

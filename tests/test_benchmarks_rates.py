@@ -237,3 +237,37 @@ def test_parser_defaults(tmp_path):
     assert args.quick and args.jobs == 1 and args.json == tmp_path / "r.json"
     with pytest.raises(SystemExit):
         rates.build_parser().parse_args(["--jobs", "0"])
+
+
+def test_verdicts_demonstrated_and_significant():
+    def mi_row(k, n, declared):
+        lower, upper = rates.clopper_pearson(k, n)
+        return {"declared": declared, "ci95": [lower, upper], "pass": k / n <= declared, "demonstrated": upper <= declared}
+    assert rates._verdict(mi_row(0, 1000, 0.01)) == "PASS (demonstrated)"
+    assert rates._verdict(mi_row(0, 70, 0.001)) == "PASS"
+    assert rates._verdict(mi_row(9, 70, 0.1)) == "FAIL"                     # 0.129, interval holds 0.1
+    assert rates._verdict(mi_row(5, 70, 0.01)) == "FAIL (significant)"      # lower bound 0.024 > 0.01
+    lower, upper = rates.garwood(5, 1.0)
+    fa = {"declared_per_hour": 1.0, "detections": {"ci95_per_hour": [lower, upper]}, "pass": False,
+          "demonstrated": False}
+    assert rates._verdict(fa) == "FAIL (significant)"
+
+
+def test_render_only_rewrites_the_page_from_the_json(tmp_path, capsys):
+    mi = [rates.record_from_metrics(RunSpec(MI, 0.1, "paper-fig9-11", 1), _mi_metrics(
+        16.0, [{"target": "damping", "start": 4.0, "end": 12.0, "wrong_confirmations": 1}],
+        [{"target": "cornering_stiffness", "time": 4.4}]))]
+    plan = rates.make_plan(True, 1.0, 0.001)
+    document = {
+        "command": "python -m benchmarks.rates --quick", "wall_time_s": 1.0, "runs": 1, "simulated_hours": 0.01,
+        "machine": {"git_commit": "abc", "cpu_model": "cpu", "cpu_count": 2, "python": "3.11", "dirty_paths": []},
+        "calibration": {"false_alarms_per_hour": 1.0, "mis_isolation_probability": 0.001},
+        "plan": dict(rates.dataclasses.asdict(plan), jobs=2), "false_alarms": [],
+        "mis_isolation": rates.summarize_mis_isolation(mi, plan.mi_declared, 0.001, DecisionTuning()), "records": mi,
+    }
+    path, doc = tmp_path / "rates.json", tmp_path / "rates.md"
+    rates.write_json(document, path)
+    assert rates.main(["--render-only", "--json", str(path), "--doc", str(doc)]) == 0
+    page = doc.read_text(encoding="utf-8")
+    assert "`paper-fig9-11#1`" in page and "onset + 0.40 s" in page and "FAIL" in capsys.readouterr().out
+    assert rates.main(["--render-only", "--json", str(tmp_path / "missing.json"), "--doc", str(doc)]) == 2
