@@ -53,6 +53,10 @@ import sys
 import time
 from pathlib import Path
 
+from sbwbus.blas import limit_threads
+
+limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
+
 from scipy import stats
 
 from benchmarks.report import CODE_PATHS, ROOT, machine_info, write_json
