@@ -131,7 +131,8 @@ def test_decision_override_touches_one_field():
 def test_thresholds_follow_the_declared_rates():
     th = rates.thresholds_for(DecisionTuning(), false_alarms_per_hour=1.0, mis_isolation_probability=0.001)
     assert th["detect"] == pytest.approx(math.log(10 * 3600 / 0.01))       # 11 hypotheses, 10 ms
-    assert th["isolate"] == pytest.approx(math.log(9 / 0.001))
+    # DecisionTuning's default separation window 0.5 s: 50 onset candidates at 10 ms
+    assert th["isolate"] == pytest.approx(math.log(9 / 0.001) + math.log(50))
 
 
 # ----------------------------------------------------------------------------- aggregation

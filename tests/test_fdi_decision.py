@@ -21,21 +21,24 @@ def test_thresholds_from_rates_by_hand():
     # 11 hypotheses (empty, 4 singles, 6 pairs), 10 ms, 1 false alarm / h, 1 % mis-isolation,
     # 1 false clear / h:
     #   h_detect  = ln(10 * 3600 / (0.01 * 1))  = ln(3.6e6)
-    #   h_isolate = ln(9 / 0.01)                = ln(900)
+    #   h_exclude = ln(9 / 0.01)                = ln(900)
+    #   h_isolate = h_exclude + ln(0.5 s / 0.01 s) = ln(900 * 50)   (default separation window 0.5 s)
     #   h_clear   = ln(3600 / (0.01 * 1))       = ln(3.6e5)
     th = Thresholds.from_rates(DecisionTuning(1.0, 0.01, 1.0), 11, 0.01)
     assert th.detect == pytest.approx(15.096444, abs=1e-6)
-    assert th.isolate == pytest.approx(6.802395, abs=1e-6)
+    assert th.exclude == pytest.approx(6.802395, abs=1e-6)
+    assert th.isolate == pytest.approx(6.802395 + 3.912023, abs=1e-6)
     assert th.clear == pytest.approx(12.793859, abs=1e-6)
 
 
 def test_thresholds_from_other_rates_by_hand():
     # 1 ms, 0.5 false alarms / h, 0.1 % mis-isolation, 2 false clears / h, 11 hypotheses:
-    #   h_detect = ln(10 * 3600 / (0.001 * 0.5)) = ln(7.2e7), h_isolate = ln(9 / 0.001) = ln(9000),
-    #   h_clear = ln(3600 / (0.001 * 2)) = ln(1.8e6)
+    #   h_detect = ln(10 * 3600 / (0.001 * 0.5)) = ln(7.2e7), h_exclude = ln(9 / 0.001) = ln(9000),
+    #   h_isolate = ln(9000 * 0.5 / 0.001) = ln(4.5e6), h_clear = ln(3600 / (0.001 * 2)) = ln(1.8e6)
     th = Thresholds.from_rates(DecisionTuning(0.5, 0.001, 2.0), 11, 0.001)
     assert th.detect == pytest.approx(math.log(7.2e7), rel=1e-14)
-    assert th.isolate == pytest.approx(math.log(9000.0), rel=1e-14)
+    assert th.exclude == pytest.approx(math.log(9000.0), rel=1e-14)
+    assert th.isolate == pytest.approx(math.log(4.5e6), rel=1e-14)
     assert th.clear == pytest.approx(math.log(1.8e6), rel=1e-14)
     assert th.detect == pytest.approx(18.092177, abs=1e-6)
 
@@ -44,7 +47,10 @@ def test_two_hypotheses_have_at_least_one_rival():
     # M = 2: one alternative, no rival -> the isolation count is clamped to 1: ln(1 / p)
     th = Thresholds.from_rates(DecisionTuning(1.0, 0.05, 1.0), 2, 0.01)
     assert th.detect == pytest.approx(math.log(3.6e5), rel=1e-14)
-    assert th.isolate == pytest.approx(math.log(20.0), rel=1e-14)
+    assert th.exclude == pytest.approx(math.log(20.0), rel=1e-14)
+    assert th.isolate == pytest.approx(math.log(20.0 * 50), rel=1e-14)
+    with pytest.raises(ValueError):
+        Thresholds.from_rates(DecisionTuning(), 1, 0.01)
 
 
 def test_rarer_declared_false_alarms_raise_the_threshold():
@@ -113,7 +119,7 @@ def test_cusum_restart_is_vectorised_and_starts_from_minus_infinity():
 
 # --------------------------------------------------------------------------- confirmation
 
-TH = Thresholds(detect=10.0, isolate=5.0, clear=8.0)
+TH = Thresholds(detect=10.0, isolate=5.0, clear=8.0, exclude=5.0)
 
 
 def scores_with(values: dict[tuple[str, ...], float], default: float = 0.0) -> np.ndarray:

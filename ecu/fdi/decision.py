@@ -15,14 +15,15 @@ hypotheses share what was known before the onset.
 Thresholds from the declared rates (``M`` hypotheses including the empty one, period ``T``)::
 
     h_detect  = ln( (M - 1) * 3600 / (T * false_alarms_per_hour) )   (Lorden: ARL_0 >= e^h per CUSUM)
-    h_isolate = ln( (M - 2) / mis_isolation_probability )           (Wald, M - 2 rivals)
+    h_exclude = ln( (M - 2) / mis_isolation_probability )           (Wald, M - 2 rivals)
+    h_isolate = h_exclude + ln( separation_window_s / T )           (union over the onset candidates)
     h_clear   = ln( 3600 / (T * false_clears_per_hour) )
 
 * **detected** when ``max_j W_j >= h_detect``;
 * **confirmed** hypothesis j: ``W_j >= h_detect``, ``W_j - W_i >= h_isolate`` for every rival i
   that is neither a subset nor a superset of j and for every non-empty strict subset (the extra
   fault is justified), and no ill-posed superset S can still hide a fault of at least the declared
-  ``minimum_fault`` (its expected separation ``1/2 (g_min / sigma_g)^2 < h_isolate``);
+  ``minimum_fault`` (its expected separation ``1/2 (g_min / sigma_g)^2 < h_exclude``);
 * **cleared** when the end statistic of the verdict, the same CUSUM of the "faults gone since
   tau_end" filter against the verdict's filter, reaches ``h_clear``: states and magnitudes return
   to ok / 0 together;
@@ -76,19 +77,27 @@ class DecisionTuning:
 
 @dataclasses.dataclass(frozen=True)
 class Thresholds:
-    """The three thresholds [nats] derived from :class:`DecisionTuning` (see the module docstring)."""
+    """The thresholds [nats] derived from :class:`DecisionTuning` (see the module docstring).
+
+    ``isolate`` bounds an *observed* log-likelihood gap, a maximum over the onsets each CUSUM
+    may pick within the separation window (a union bound over those ``N = window / T_s``
+    candidates); ``exclude`` bounds an *expected* separation (no maximum taken)."""
 
     detect: float
     isolate: float
     clear: float
+    exclude: float
 
     @classmethod
     def from_rates(cls, tuning: DecisionTuning, hypotheses: int, period_s: float) -> "Thresholds":
+        if hypotheses < 2:
+            raise ValueError(f"hypotheses = {hypotheses!r}: the bank needs the empty set and at least one fault")
         alternatives = hypotheses - 1
         detect = math.log(alternatives * 3600.0 / (period_s * tuning.false_alarms_per_hour))
-        isolate = math.log(max(alternatives - 1, 1) / tuning.mis_isolation_probability)
+        exclude = math.log(max(alternatives - 1, 1) / tuning.mis_isolation_probability)
+        onsets = max(1, round(tuning.separation_window_s / period_s))
         clear = math.log(3600.0 / (period_s * tuning.false_clears_per_hour))
-        return cls(detect, isolate, clear)
+        return cls(detect, exclude + math.log(onsets), clear, exclude)
 
 
 def cusum_restart(score: np.ndarray | float, continued: np.ndarray | float, restarted: np.ndarray | float):

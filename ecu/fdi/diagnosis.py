@@ -224,7 +224,7 @@ class FaultDiagnosis:
 
     def _hidden(self, superset: int, subset: int) -> bool:
         """Whether the ill-posed ``superset`` can still hide a fault of the minimum size among
-        the faults it adds to ``subset``: ``1/2 (g_min / sigma_g)^2 < h_isolate``."""
+        the faults it adds to ``subset``: ``1/2 (g_min / sigma_g)^2 < h_exclude``."""
         row = self.bank.active[superset - 1]
         for name in self.hypotheses[superset]:
             if name in self.hypotheses[subset]:
@@ -232,7 +232,7 @@ class FaultDiagnosis:
             k = FAULT_STATE[name]
             g_min = self._min_fault[FAULT_NAMES.index(name)]
             variance = self.bank.cov[row, k, k]
-            if not variance > 0.0 or 0.5 * g_min * g_min / variance < self.thresholds.isolate:
+            if not variance > 0.0 or 0.5 * g_min * g_min / variance < self.thresholds.exclude:
                 return True
         return False
 
