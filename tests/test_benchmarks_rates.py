@@ -203,7 +203,7 @@ def test_mis_isolation_aggregation_with_fake_records():
     assert row["per_scenario"]["paper-fig9-11"] == {"injections": 2, "mis_isolated": 2, "isolated": 2}
     assert row["per_scenario"]["yaw-rate-step"]["mis_isolated"] == 0
     assert row["wrong_confirmations_total"] == 2 and row["wrong_outside_windows"] == 1
-    assert row["h_isolate"] == pytest.approx(math.log(9 / 0.01))
+    assert row["h_isolate"] == pytest.approx(math.log(9 / 0.01) + math.log(50))   # + ln(0.5 s / 10 ms)
     assert product["product"] and product["mis_isolated"] == 0 and product["pass"] and not product["demonstrated"]
     assert product["ci95"][1] == pytest.approx(1.0 - 0.025 ** 0.5)
 
