@@ -86,6 +86,7 @@ class EcuApp:
         self.encoder = OutputEncoder(codec, self.receiver)
         self.last_inputs: EcuInputs | None = None
         self.last_outputs: EcuOutputs | None = None
+        self._last_k: int | None = None
         self.tx_errors = 0
         self.rx_errors = 0
         self.drain_limit_hits = 0
@@ -94,6 +95,9 @@ class EcuApp:
         """Run period ``k`` at tick time ``t`` [s]: drain, compute, send; return the outputs."""
         self.drain(t)
         inputs = self.receiver.inputs(t)
+        if self._last_k is not None and k - self._last_k > 1:
+            inputs = dataclasses.replace(inputs, periods=k - self._last_k)   # slots were missed
+        self._last_k = k
         outputs = self.core.step(inputs)
         stats = self.stats
         for frame_id, data in self.encoder.encode(outputs, stats.overruns, stats.worst_exec_s):

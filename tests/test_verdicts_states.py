@@ -85,3 +85,27 @@ def test_dropped_frames_do_not_change_the_verdict(monkeypatch):
     assert confirmed.size and t[confirmed[0]] - fault.start_s <= 1.0
     assert np.all(trace.states[C_AF][t < fault.start_s] == FaultState.OK)
     _others_never_confirmed(trace, C_AF)
+
+
+
+def test_missed_slots_re_anchor_the_filters_instead_of_faking_faults():
+    """A loop that misses slots (periods between two calls > 1, as on an overloaded host) feeds
+    samples whose spacing the filters cannot know: on fault-free data every state stays ok."""
+    from ecu.calibration import load_calibration
+    from ecu.fdi.core import EcuInputs
+    from plant.scenario import load_scenario
+    from plant.simulator import PlantSimulator
+
+    rng = np.random.default_rng(3)
+    core = EcuCore(load_calibration())
+    plant = PlantSimulator(load_scenario("no-fault-60s"))
+    k_last = -1
+    for k in range(3000):
+        sample = plant.step_to(k * 0.01)
+        if rng.random() < 0.5:                  # this slot's tick never ran
+            continue
+        out = core.step(EcuInputs(sample.measured_sideslip_rad, sample.measured_yaw_rate_rad_per_s,
+                                  sample.measured_steering_angle_rad, sample.measured_steering_rate_rad_per_s,
+                                  sample.torque_command_n_m, sample.speed_m_per_s, periods=k - k_last))
+        k_last = k
+        assert all(state is FaultState.OK for state in out.states.values()), (k, out.states)

@@ -160,6 +160,15 @@ class FilterBank:
         self.mean[self.active] = self.mean[self.fresh]
         self.cov[self.active] = self.cov[self.fresh]
 
+    def reanchor(self, y: np.ndarray) -> None:
+        """Every filter's vehicle state := ``y - M_s f_hat`` with covariance ``R``, uncorrelated."""
+        self.mean[:, X] = y
+        self.mean[:, 1] -= self.mean[:, 9]
+        self.mean[:, 2] -= self.mean[:, 10]
+        self.cov[:, X, :] = 0.0
+        self.cov[:, :, X] = 0.0
+        self.cov[:, X, X] = self._r
+
     def seed_fresh(self) -> None:
         """Fresh filter of every hypothesis := the no-fault posterior + the onset prior of its faults."""
         fresh = self.fresh

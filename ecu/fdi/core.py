@@ -46,7 +46,8 @@ class ObserverStatus(enum.IntEnum):
 @dataclasses.dataclass(frozen=True)
 class EcuInputs:
     """Decoded inputs of one period, SI units; ``valid`` is False when any is stale or bad,
-    ``fresh`` False when a required message brought no new frame this period."""
+    ``fresh`` False when a required message brought no new frame this period; ``periods`` the
+    periods elapsed since the previous call (> 1 when the loop missed slots)."""
 
     sideslip_rad: float
     yaw_rate_rad_per_s: float
@@ -56,6 +57,7 @@ class EcuInputs:
     speed_m_per_s: float
     valid: bool = True
     fresh: bool = True
+    periods: int = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -172,6 +174,14 @@ class EcuCore:
         if not self.diagnosis.started or self._torque is None:
             self.diagnosis.reset(y)
             status = ObserverStatus.INIT
+        elif inputs.periods > 1:
+            # the loop missed slots: the samples' spacing is unknown, so the state estimates are
+            # re-anchored on this measurement (faults, nuisance and decisions carry over)
+            self.diagnosis.reanchor(y)
+            self._z = self.observer.initial_state(y)
+            z = self._z
+            z_next, out = self.observer.step(z, u, y)
+            status = ObserverStatus.HOLDING
         else:
             # the torque is sampled, not held: over the period it moves from u[k-1] to u[k]
             self._last = self.diagnosis.step(y, 0.5 * (self._torque + inputs.torque_command_n_m), self.speed_m_per_s)

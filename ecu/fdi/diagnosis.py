@@ -104,6 +104,13 @@ class FaultDiagnosis:
         self.held = {name: 0.0 for name in FAULT_NAMES}
 
     # ------------------------------------------------------------------- step
+    def reanchor(self, y: np.ndarray) -> None:
+        """After an unknown time gap: every filter's vehicle state := ``y`` minus its sensor
+        faults, with the measurement's covariance and no correlation to the rest; magnitudes,
+        nuisance, statistics and decisions carry over.  No likelihood is scored this period."""
+        self.bank.reanchor(y)
+        self.bank.seed_fresh()
+
     def coast(self, torque_n_m: float, speed_m_per_s: float) -> None:
         """A period without a fresh measurement: predict only, decisions unchanged."""
         self.bank.predict(torque_n_m, self.grid.at(speed_m_per_s))
