@@ -181,7 +181,7 @@ class EcuCore:
             self._z = self.observer.initial_state(y)
             z = self._z
             z_next, out = self.observer.step(z, u, y)
-            status = ObserverStatus.HOLDING
+            status = ObserverStatus.SLIDING if out.sliding else ObserverStatus.REACHING
         else:
             # the torque is sampled, not held: over the period it moves from u[k-1] to u[k]
             self._last = self.diagnosis.step(y, 0.5 * (self._torque + inputs.torque_command_n_m), self.speed_m_per_s)
