@@ -172,13 +172,8 @@ class FaultDiagnosis:
             self.end_reference = reference
         else:
             active = bank.active[reference - 1]
-            ll = bank.loglik
-            score, restart = cusum_restart(self.end_score, ll[bank.end] - ll[bank.end_hold],
-                                           ll[bank.end_fresh] - ll[bank.end_hold_fresh])
-            if restart:
-                bank.copy(bank.end, bank.end_fresh)
-                bank.copy(bank.end_hold, bank.end_hold_fresh)
-            self.end_score = float(score)
+            self.end_score = self._challenge(self.end_score, bank.end, bank.end_fresh, bank.end_hold,
+                                             bank.end_hold_fresh)
             if self.end_score >= th.clear:
                 return self._clear(best)
             if self.verdict:
@@ -194,6 +189,18 @@ class FaultDiagnosis:
         if self.verdict:
             return self._confirmed(best)
         return self._undecided(best, ill)
+
+    def _challenge(self, score: float, challenger: int, challenger_fresh: int, hold: int,
+                   hold_fresh: int) -> float:
+        """One CUSUM-with-restart step of a challenger pair against its hold pair; on a restart
+        both fresh filters replace the continuing ones (a common restart time)."""
+        bank = self.bank
+        ll = bank.loglik
+        score, restart = cusum_restart(score, ll[challenger] - ll[hold], ll[challenger_fresh] - ll[hold_fresh])
+        if restart:
+            bank.copy(challenger, challenger_fresh)
+            bank.copy(hold, hold_fresh)
+        return float(score)
 
     def _start_verdict(self, j: int) -> None:
         """A new confirmed hypothesis: its tests start, its information rates from the mean since onset."""
@@ -213,16 +220,11 @@ class FaultDiagnosis:
 
     def _relevel_test(self, active: int) -> None:
         """Level change of the verdict's magnitudes: CUSUM of "refitted since tau_level" against
-        the verdict's filter; at ``h_isolate`` (and ``h_isolate`` better than "gone") the
-        verdict's filter restarts its magnitudes from there."""
+        its hold filter; at ``h_isolate`` (and ``h_isolate`` better than "gone") the verdict's
+        filter restarts its magnitudes from there."""
         bank, th = self.bank, self.thresholds
-        ll = bank.loglik
-        score, restart = cusum_restart(self.relevel_score, ll[bank.relevel] - ll[bank.relevel_hold],
-                                       ll[bank.relevel_fresh] - ll[bank.relevel_hold_fresh])
-        if restart:
-            bank.copy(bank.relevel, bank.relevel_fresh)
-            bank.copy(bank.relevel_hold, bank.relevel_hold_fresh)
-        self.relevel_score = float(score)
+        self.relevel_score = self._challenge(self.relevel_score, bank.relevel, bank.relevel_fresh,
+                                             bank.relevel_hold, bank.relevel_hold_fresh)
         if self.relevel_score >= th.isolate and self.relevel_score - self.end_score >= th.isolate:
             bank.copy(active, bank.relevel)
             self.relevel_score = -math.inf
