@@ -96,3 +96,44 @@ def test_one_millisecond_period_gives_identical_verdicts():
     product = run_lockstep(scenario, 0.001)
     oracle = run_lockstep(scenario, 0.001, tuning=CoreTuning(compiled=False))
     _compare(product, oracle)
+
+
+def _overloads() -> dict[str, int]:
+    """Number of compiled (or cache-loaded) overloads of every numba dispatcher of the product."""
+    import importlib
+    counts = {}
+    for module_name in ("ecu.fdi.kernel", "ecu.fdi.diagnosiskernel", "plant.kernel", "plant.kernel_tables"):
+        module = importlib.import_module(module_name)
+        for name, value in vars(module).items():
+            if hasattr(value, "signatures") and hasattr(value, "py_func"):
+                counts[f"{module_name}.{name}"] = len(value.signatures)
+    return counts
+
+
+@pytest.mark.parametrize("cached", [False, True], ids=["built tables", "tables from the cache"])
+def test_no_kernel_is_compiled_or_loaded_inside_a_period(tmp_path, cached):
+    """``EcuCore``'s construction-time warm-up must reach the overloads the periods use: a new
+    overload inside a period is a cache load (~30 ms natively, ~100 ms in the VM) or a compile
+    (seconds).  The tables are read-only arrays (as the CLI gets them, built or from the cache)
+    while the warm-up works on a deep copy (writable): the argument types must not depend on it."""
+    from ecu.fdi.core import EcuCore, EcuInputs
+    from ecu.tablecache import load_or_build
+    from plant.simulator import PlantSimulator
+
+    calibration = load_calibration()
+    if cached:
+        load_or_build(calibration, tmp_path)
+    tables = load_or_build(calibration, tmp_path if cached else None)
+    assert tables.loaded is cached
+    core = EcuCore(calibration, tables=tables.tables)
+    before = _overloads()
+    # a speed ramp (grid cells change), a fault (detection, verdict, clearing), then fault-free
+    scenario = load_scenario("speed-ramp-caf")
+    plant = PlantSimulator(scenario)
+    for k in range(int(round(scenario.duration_s / core.period_s))):
+        s = plant.step_to(k * core.period_s)
+        core.step(EcuInputs(s.measured_sideslip_rad, s.measured_yaw_rate_rad_per_s, s.measured_steering_angle_rad,
+                            s.measured_steering_rate_rad_per_s, s.torque_command_n_m, s.speed_m_per_s,
+                            valid=s.sideslip_valid))
+    after = _overloads()
+    assert {name: (before.get(name, 0), n) for name, n in after.items() if n != before.get(name, 0)} == {}

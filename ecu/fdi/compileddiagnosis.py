@@ -69,7 +69,10 @@ class CompiledFaultDiagnosis(FaultDiagnosis):
         bank = self.bank
         if speed_m_per_s != self._speed:                   # the grid position of this speed
             self._speed = speed_m_per_s
-            self._position = self.grid.index(speed_m_per_s) + (self._ill_posed[self._grid_index(speed_m_per_s)],)
+            # a writable copy: the tables' arrays are read-only, a deep copy's (the warm-up's) are not,
+            # and numba types the two apart -- a second overload loaded inside a period (30 ms)
+            ill_row = np.array(self._ill_posed[self._grid_index(speed_m_per_s)], dtype=bool)
+            self._position = self.grid.index(speed_m_per_s) + (ill_row,)
         i, w, ill = self._position
         g = self._grid_arrays
         bank.challengers_armed = self.detected             # rows a coasted period predicts
