@@ -30,7 +30,7 @@ from plant.app import PlantApp
 from plant.simulator import PlantSimulator
 from sbwbus.clock import FakeClock, MonotonicClock
 from sbwbus.codec import Codec
-from sbwbus.runner import LoopStats, PeriodicRunner
+from sbwbus.runner import LoopStats, PeriodicRunner, frozen_heap
 from benchmarks.timing import Target, result, sample_statistics
 
 #: issue 9: the cycle within 1.5 x what the virtual bus alone costs for its frames
@@ -191,7 +191,8 @@ def bench_runner(template: EcuCore, codec: Codec, period_s: float, seconds: floa
         bench.drain()
 
     try:
-        PeriodicRunner(period_s, tick, clock, threading.Event(), stats, max_slots=slots).run()
+        with frozen_heap():                 # as the CLIs run their loop
+            PeriodicRunner(period_s, tick, clock, threading.Event(), stats, max_slots=slots).run()
     finally:
         bench.close()
     label = f"{period_s * 1000:g} ms"

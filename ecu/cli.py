@@ -46,7 +46,7 @@ from sbwbus.clock import Clock, MonotonicClock
 from sbwbus.codec import Codec, load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH
 from sbwbus.errors import ConfigError
-from sbwbus.runner import LoopStats, PeriodicRunner, stop_on_signals
+from sbwbus.runner import LoopStats, PeriodicRunner, frozen_heap, stop_on_signals
 
 PROG = "sbw-ecu"
 
@@ -137,7 +137,8 @@ def _run(args: list[str], clock: Clock) -> int:
     with stop_on_signals(stop), open_bus(bus_config) as bus:
         _say(f"running on {bus.channel_info}; stop with Ctrl-C")
         app = EcuApp(bus, codec, core, app_config, stats)
-        PeriodicRunner(period, app.tick, clock, stop, stats, max_slots).run()
+        with frozen_heap():                 # no 35 ms full collection of the start-up heap in a slot
+            PeriodicRunner(period, app.tick, clock, stop, stats, max_slots).run()
     counters = app.receiver.counters
     _say(f"stopped: {stats.summary()} rx: frames={counters.frames} "
          f"error_frames={counters.error_frames} timeouts={counters.timeouts} "

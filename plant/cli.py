@@ -32,7 +32,7 @@ from sbwbus.busload import bus_load, check_bus_load, frame_rates
 from sbwbus.clock import Clock, MonotonicClock
 from sbwbus.codec import load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH
-from sbwbus.runner import LoopStats, PeriodicRunner, stop_on_signals
+from sbwbus.runner import LoopStats, PeriodicRunner, frozen_heap, stop_on_signals
 
 PROG = "sbw-plant"
 
@@ -92,8 +92,9 @@ def _run(args: list[str], clock: Clock) -> int:
     with stop_on_signals(stop), open_bus(bus_config) as bus:
         _say(f"running on {bus.channel_info}; stop with Ctrl-C")
         app = PlantApp(bus, codec, simulator, truth=namespace.truth)
-        PeriodicRunner(period, app.tick, clock, stop, stats,
-                       max_slots=round(duration / period) + 1).run()
+        with frozen_heap():                 # no 35 ms full collection of the start-up heap in a slot
+            PeriodicRunner(period, app.tick, clock, stop, stats,
+                           max_slots=round(duration / period) + 1).run()
     _say(f"stopped: {stats.summary()} nan_frames={app.nan_frames} tx_errors={app.tx_errors}")
     return 0
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import math
 import signal
 import threading
@@ -145,6 +146,27 @@ class PeriodicRunner:
         stats.jitter_sum_s += jitter_s
         if jitter_s > stats.max_jitter_s:
             stats.max_jitter_s = jitter_s
+
+
+@contextlib.contextmanager
+def frozen_heap() -> Iterator[int]:
+    """Within the block, the objects alive at its start are out of the cyclic collector's reach.
+
+    A full (generation 2) collection traverses every tracked object: with NumPy, SciPy, numba,
+    cantools and the tables loaded that is ~65 k objects and ~35 ms natively (~100 ms in the
+    test VM's 1000 MIPS guest) -- several 10 ms slots, tens of 1 ms slots, whenever the collector
+    decides to run.  Collecting once and then :func:`gc.freeze` moves the start-up heap into the
+    permanent generation, so later collections only traverse what the loop itself allocates
+    (microseconds).  Reference counting still frees everything; only cycles created before the
+    block and broken inside it wait for the end of the block.  Yields the number of frozen
+    objects; the heap is unfrozen on exit (in-process callers such as tests get it back).
+    """
+    gc.collect()
+    gc.freeze()
+    try:
+        yield gc.get_freeze_count()
+    finally:
+        gc.unfreeze()
 
 
 @contextlib.contextmanager

@@ -5,6 +5,7 @@ Everything runs on a FakeClock: a tick "takes time" by advancing it; nothing sle
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import threading
@@ -13,7 +14,7 @@ import pytest
 
 from sbwbus.clock import FakeClock, MonotonicClock
 from sbwbus.errors import ConfigError
-from sbwbus.runner import LoopStats, PeriodicRunner, stop_on_signals
+from sbwbus.runner import LoopStats, PeriodicRunner, frozen_heap, stop_on_signals
 
 PERIOD = 0.01
 
@@ -158,3 +159,27 @@ def test_sigterm_and_sigint_set_the_stop_event_and_handlers_are_restored():
             os.kill(os.getpid(), number)
             assert stop.wait(5.0)
     assert signal.getsignal(signal.SIGTERM) is before
+
+
+class _Node:
+    """A reference cycle: only the cyclic collector frees it."""
+
+    def __init__(self) -> None:
+        self.me = self
+
+
+def test_frozen_heap_keeps_the_start_up_heap_out_of_full_collections_and_gives_it_back():
+    before = _Node()
+    tracked_before = len(gc.get_objects())
+    with frozen_heap() as frozen:
+        assert frozen >= tracked_before // 2
+        # a full collection no longer traverses the start-up heap ...
+        assert not any(o is before for o in gc.get_objects())
+        assert len(gc.get_objects()) < tracked_before // 10
+        inside = _Node()
+        del inside
+        assert gc.collect() >= 1                 # ... but still frees the loop's own cycles
+        del before
+        assert gc.collect() == 0                 # a frozen cycle waits for the end of the block
+    assert gc.get_freeze_count() == 0
+    assert gc.collect() >= 1                     # given back: now it is freed
