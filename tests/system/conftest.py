@@ -34,12 +34,15 @@ files) after the session, for debugging.
 
 The guest clock
 ---------------
-By default the VM runs multi-threaded TCG in real time (2 vCPUs, one host thread each):
-the guest loses every moment the host does not run a vCPU thread, so on a loaded host the
-programs miss slots whatever their speed.  ``SBW_VCAN_ICOUNT=N`` boots one vCPU with an
-instruction-counted clock instead (:class:`tests.vm.QemuConfig` ``icount_shift``: 2**N ns per
-guest instruction, ``N=0`` a 1000 MIPS CPU): the guest's timing no longer depends on the
-host's load.
+By default the VM has one vCPU with an instruction-counted clock (:class:`tests.vm.QemuConfig`
+``icount_shift=0``: 1 ns per guest instruction, a 1000 MIPS CPU, about a third of this host's
+native speed): guest time advances with the work the guest does, so the programs' timing is
+that of a 1000 MIPS machine whatever the host's load -- the tier is reproducible on a shared
+2-core CI host.  ``SBW_VCAN_ICOUNT=N`` sets another shift (2**N ns per instruction: N=1 a
+500 MIPS CPU, to show the margin).  ``SBW_VCAN_ICOUNT=realtime`` runs multi-threaded TCG in real
+time instead (2 vCPUs, one host thread each): the guest loses every moment the host does not
+run a vCPU thread and TCG executes ~20x slower than the host, so there sbw-ecu skipped ~66 %
+and sbw-plant ~39 % of their 10 ms slots (measured on a quiet host with the compiled kernels).
 
 Warm-up
 -------
@@ -76,6 +79,8 @@ if Path(_vm_pkg.__file__).resolve().parent != _REPO / "tests" / "vm":
 
 SKIP_VARIABLE = "SBW_SKIP_VCAN"
 ICOUNT_VARIABLE = "SBW_VCAN_ICOUNT"
+#: 1 ns per guest instruction: a 1000 MIPS guest CPU.
+DEFAULT_ICOUNT_SHIFT = 0
 WARMUP_TIMEOUT_S = 1800.0
 SKIP_REASON = "SBW_SKIP_VCAN=1 set by the user"
 _STATS_KEY = pytest.StashKey[dict]()
@@ -93,17 +98,17 @@ def _skip_requested() -> bool:
 
 
 def vm_config() -> QemuConfig:
-    """The VM of the session: real-time MTTCG, or icount when ``SBW_VCAN_ICOUNT`` is set."""
+    """The VM of the session: icount (default shift 0), or real-time MTTCG on request."""
     value = os.environ.get(ICOUNT_VARIABLE, "")
-    if value == "":
+    if value == "realtime":
         return QemuConfig()
     try:
-        shift = int(value)
+        shift = DEFAULT_ICOUNT_SHIFT if value == "" else int(value)
     except ValueError:
         shift = -1
     if not 0 <= shift <= 10:
         pytest.fail(f"{ICOUNT_VARIABLE}={value!r}: give the icount shift 0..10 (guest "
-                    "instructions take 2**N ns) or leave it unset for real-time MTTCG",
+                    "instructions take 2**N ns; default 0) or 'realtime' for real-time MTTCG",
                     pytrace=False)
     return QemuConfig(cpus=1, icount_shift=shift)
 
