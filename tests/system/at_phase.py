@@ -1,7 +1,7 @@
 """``python -I -S at_phase.py PERIOD PHASE CMD...``: exec CMD at a phase of the wall clock.
 
 Waits (``CLOCK_REALTIME``, the base of candump's timestamps) until the first instant ``t`` at
-least :data:`MARGIN_S` from now with ``t = PHASE + n * PERIOD``, then ``execvp``s CMD.  The
+least :data:`MARGIN_S` from now with ``t = PHASE + n * PERIOD``, prints ``due=<t>`` on stdout and ``execvp``s CMD.  The
 canplayer test starts the playback with it so that the played bursts reach the ECU away from
 the instant its tick drains the socket (standard library only: it runs in the guest).
 """
@@ -28,6 +28,7 @@ def main(argv: list[str]) -> int:
         time.sleep(due - now - SPIN_S)
     while time.time() < due:
         pass
+    print(f"due={due:.6f}", flush=True)     # the instant, for the caller's calibration
     os.execvp(command[0], command)
 
 
