@@ -33,6 +33,7 @@ from collections.abc import Sequence
 
 from ecu.app import EcuApp, EcuAppConfig
 from ecu.calibration import EcuCalibration, check_period, load_calibration
+from ecu.diagcli import add_uds_arguments, attach, prepare
 from ecu.fdi.core import EcuCore
 from ecu.frames import OUTPUT_MESSAGES
 from ecu.inputs import ECU_NODE, REQUIRED_SIGNALS, RxConfig
@@ -104,10 +105,14 @@ def _run(args: list[str], clock: Clock) -> int:
                             "~/.cache/sbw-fdi)")
     cache.add_argument("--no-table-cache", action="store_true",
                        help="build the speed tables without reading or writing a cache")
+    add_uds_arguments(parser)
     namespace = _parse(parser, args)
     if isinstance(namespace, int):
         return namespace
     codec, calibration, app_config = _setup(namespace)
+    uds = prepare(namespace)
+    if uds is not None and uds.state.tuning.overrides:   # UDS tuning of the fault memory shapes the core
+        calibration = uds.state.tuning.calibration.with_period(calibration.observer.period_s)
     period = calibration.observer.period_s
     bus_config, origin = resolve_bus_config(bus_config_from_namespace(namespace))
     load = bus_load(codec, frame_rates(codec, ECU_NODE, period), bus_config.get("bitrate"))
@@ -134,10 +139,20 @@ def _run(args: list[str], clock: Clock) -> int:
     max_slots = None if namespace.duration is None else round(namespace.duration / period)
     stats = LoopStats()
     stop = threading.Event()
+
+    def core_factory() -> EcuCore:          # a hard ECUReset: the core as a restart builds it
+        fresh = uds.state.tuning.calibration.with_period(period) if uds.state.tuning.overrides else calibration
+        return EcuCore(fresh, tables=load_or_build(fresh, cache_dir).tables)
+
     with stop_on_signals(stop), open_bus(bus_config) as bus:
         _say(f"running on {bus.channel_info}; stop with Ctrl-C")
-        app = EcuApp(bus, codec, core, app_config, stats)
-        PeriodicRunner(period, app.tick, clock, stop, stats, max_slots).run()
+        app = EcuApp(bus, codec, core, app_config, stats, core_factory if uds is not None else None)
+        diagnostics = attach(app, uds, _say) if uds is not None else None
+        try:
+            PeriodicRunner(period, app.tick, clock, stop, stats, max_slots).run()
+        finally:
+            if diagnostics is not None:
+                diagnostics.close()
     counters = app.receiver.counters
     _say(f"stopped: {stats.summary()} rx: frames={counters.frames} "
          f"error_frames={counters.error_frames} timeouts={counters.timeouts} "
