@@ -9,6 +9,7 @@ Flags::
     --uds-request-id ID     physical request ID (default 0x7E0; overrides the file)
     --uds-response-id ID    response ID (default 0x7E8)
     --uds-functional-id ID  functional request ID (default 0x7DF)
+    --nvm-min-interval S    shortest time between two writes caused by status changes (1 s)
     --no-uds                no diagnostic node (cyclic frames only, nothing persisted)
 """
 
@@ -39,6 +40,9 @@ def add_uds_arguments(parser: argparse.ArgumentParser) -> None:
     """The diagnostic flags (module docstring)."""
     group = parser.add_argument_group("UDS diagnostics (ISO 14229-1 on ISO 15765-2)")
     group.add_argument("--nvm", metavar="PATH", help=f"fault-memory file (default: {default_nvm_path()})")
+    group.add_argument("--nvm-min-interval", type=float, metavar="S", default=1.0,
+                       help="shortest time between two fault-memory writes caused by status changes "
+                            "[s] (default: %(default)s)")
     group.add_argument("--uds-config", metavar="FILE",
                        help="TOML with [uds] secret_hex, serial_number, vin, CAN IDs (default: none: "
                             "security access cannot be unlocked)")
@@ -55,6 +59,7 @@ class UdsStartup:
     settings: UdsSettings
     nvm: NvmStore
     state: PersistentState
+    commit_interval_s: float = 1.0
 
 
 def prepare(namespace: argparse.Namespace) -> UdsStartup | None:
@@ -68,6 +73,9 @@ def prepare(namespace: argparse.Namespace) -> UdsStartup | None:
     """
     if namespace.no_uds:
         return None
+    interval = namespace.nvm_min_interval
+    if not 0.0 <= interval <= 3600.0:       # also refuses NaN
+        raise ConfigError(f"--nvm-min-interval = {interval!r} must be in 0..3600 s", "<flag --nvm-min-interval>")
     settings = load_uds_settings(namespace.uds_config)
     addresses = settings.addresses
     overrides = {key: value for key, value in (
@@ -82,7 +90,7 @@ def prepare(namespace: argparse.Namespace) -> UdsStartup | None:
     nvm = NvmStore(namespace.nvm or default_nvm_path(), background=True)
     document, source = calibration_document(namespace.calibration)
     state = PersistentState(nvm.load(), document, source)
-    return UdsStartup(settings, nvm, state)
+    return UdsStartup(settings, nvm, state, interval)
 
 
 def attach(app: EcuApp, startup: UdsStartup, say: Callable[[str], None]) -> EcuDiagnostics:
@@ -99,7 +107,8 @@ def attach(app: EcuApp, startup: UdsStartup, say: Callable[[str], None]) -> EcuD
     except OSError as error:
         raise ConfigError(f"ISO-TP sockets cannot be opened ({error.strerror or error}); is the can_isotp "
                           f"kernel module loaded?", f"bus {app.bus.channel_info}") from None
-    diagnostics = EcuDiagnostics(transport, startup.settings, startup.nvm, startup.state)
+    diagnostics = EcuDiagnostics(transport, startup.settings, startup.nvm, startup.state,
+                                 commit_interval_s=startup.commit_interval_s)
     app.attach_diagnostics(diagnostics)
     for notice in diagnostics.notices:
         say(notice)
