@@ -109,9 +109,13 @@ class DrainTransport:
         pending.append(isotp.CanMessage(arbitration_id=frame_id, dlc=len(data), data=bytes(data)))
 
     def process(self) -> None:
-        """Run both stacks over the frames drained this period; send what is due."""
-        self._physical.process()
-        self._functional.process()
+        """Run both stacks over the frames drained this period; send what is due (a stack with
+        nothing received, nothing to send and no transfer under way is skipped: its
+        ``process`` would do nothing but cost ~20 µs)."""
+        for stack, frame_id in ((self._physical, self.addresses.physical_request_id),
+                                (self._functional, self.addresses.functional_request_id)):
+            if self._rx[frame_id] or stack.transmitting() or stack.is_rx_active():
+                stack.process()
 
     def requests(self) -> list[tuple[bytes, bool]]:
         """The complete requests received (at most :data:`MAX_REQUESTS_PER_PERIOD`)."""

@@ -71,6 +71,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import math
 from collections.abc import Mapping
 from types import MappingProxyType
@@ -163,7 +164,7 @@ class DtcDefinition:
     description: str
     safety_relevant: bool
 
-    @property
+    @functools.cached_property
     def number(self) -> int:
         """The 3-byte DTC number of the UDS messages: code and FTB."""
         return (self.code << 8) | self.failure_type
