@@ -12,6 +12,12 @@ names the file, the message or signal, the rule and the value:
   ``Crc`` signal and one 4-bit unsigned ``Counter`` signal (signal attribute ``E2ESignal``),
   and vice versa; data IDs are unique;
 - optionally, messages and signals the caller requires are present.
+
+Diagnostic messages (message attribute ``DiagRequest`` or ``DiagResponse`` = ``Yes``: the UDS
+requests and responses, ISO-TP frames that are neither periodic nor signal-coded) are only
+documented in the DBC: they must have a standard ID and DLC 8, and :func:`load_dbc` leaves them
+out of the database it returns (the ECU's diagnostic transport handles their IDs,
+:mod:`ecu.udstransport`).
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ E2E_DATA_ID_ATTRIBUTE = "E2EDataId"
 E2E_SIGNAL_ATTRIBUTE = "E2ESignal"
 E2E_CRC = "Crc"
 E2E_COUNTER = "Counter"
+DIAGNOSTIC_ATTRIBUTES = ("DiagRequest", "DiagResponse")
 
 FRAME_LENGTH = 8
 MAX_STANDARD_ID = 0x7FF
@@ -102,8 +109,20 @@ def load_dbc(
         raise ConfigError(f"cannot load DBC: {_one_line(str(error))}", source) from error
     if not isinstance(database, Database):
         raise ConfigError("not a CAN database", source)
+    diagnostic = [message for message in database.messages if is_diagnostic(message)]
+    for message in diagnostic:
+        _check_frame(message, source)
+    if diagnostic:
+        database.messages[:] = [message for message in database.messages if not is_diagnostic(message)]
+        database.refresh()
     check_database(database, source, require)
     return database
+
+
+def is_diagnostic(message: Message) -> bool:
+    """Whether ``message`` is a diagnostic message (module docstring)."""
+    attributes = message.dbc.attributes if message.dbc else {}
+    return any(name in attributes and attributes[name].value in (1, "Yes") for name in DIAGNOSTIC_ATTRIBUTES)
 
 
 def check_database(
@@ -242,8 +261,8 @@ def raw_range(signal: Signal) -> tuple[int, int]:
     return math.ceil(low - 1e-9), math.floor(high + 1e-9)
 
 
-def _check_message(message: Message, source: str) -> None:
-    """Check the frame-level and signal-level rules of one message."""
+def _check_frame(message: Message, source: str) -> None:
+    """Standard 11-bit ID, classic CAN, DLC 8."""
     label = _label(message)
     if message.is_extended_frame or message.frame_id > MAX_STANDARD_ID:
         raise ConfigError(
@@ -255,6 +274,12 @@ def _check_message(message: Message, source: str) -> None:
         raise ConfigError(f"{label}: must be classic CAN, not CAN FD", source)
     if message.length != FRAME_LENGTH:
         raise ConfigError(f"{label}: DLC must be {FRAME_LENGTH}, got {message.length}", source)
+
+
+def _check_message(message: Message, source: str) -> None:
+    """Check the frame-level and signal-level rules of one message."""
+    _check_frame(message, source)
+    label = _label(message)
     if message.is_container or message.is_multiplexed():
         raise ConfigError(f"{label}: multiplexed and container messages are not supported",
                           source)

@@ -16,7 +16,7 @@ import pytest
 
 from sbwbus.codec import load_database
 from sbwbus.crc import crc8_j1850
-from sbwbus.dbc import DEFAULT_DBC_PATH, E2E_DATA_ID_ATTRIBUTE, e2e_layout
+from sbwbus.dbc import DEFAULT_DBC_PATH, E2E_DATA_ID_ATTRIBUTE, e2e_layout, is_diagnostic
 
 DBC = DEFAULT_DBC_PATH
 
@@ -79,7 +79,9 @@ def db():
 
 
 def all_signals(cdb):
-    return [(message, signal) for message in cdb.messages for signal in message.signals]
+    """Every signal of the signal-coded messages (not the diagnostic messages' raw ISO-TP frames)."""
+    return [(message, signal) for message in cdb.messages if not is_diagnostic(message)
+            for signal in message.signals]
 
 
 # ------------------------------------------------------------------------------ the tools
@@ -111,9 +113,11 @@ def test_canmatrix_loads_without_warnings_and_agrees_with_cantools(caplog, cdb):
         assert frame.name == message.name
         assert frame.size == message.length
         assert not frame.arbitration_id.extended
-        assert frame.cycle_time == message.cycle_time
+        assert frame.cycle_time == (message.cycle_time or 0)     # canmatrix: 0 for none
         signals = {s.name: s for s in frame.signals}
         assert set(signals) == {s.name for s in message.signals}
+        if is_diagnostic(message):                  # raw ISO-TP frames: no physical range
+            continue
         for signal in message.signals:
             other = signals[signal.name]
             assert (other.start_bit, other.size) == (signal.start, signal.length)
@@ -159,7 +163,7 @@ def test_classic_can_standard_ids_dlc_8(cdb):
 
 
 def test_every_periodic_message_has_10_ms_cycle_time(cdb):
-    for message in cdb.messages:
+    for message in (m for m in cdb.messages if not is_diagnostic(m)):
         assert message.dbc.attributes["GenMsgCycleTime"].value == 10, message.name
         assert message.cycle_time == 10
 
@@ -183,7 +187,7 @@ def test_input_ids_have_priority_over_outputs(cdb):
 
 def test_bus_load_at_500_kbit_s(cdb):
     worst_bits = 135  # 8-byte standard frame with worst-case stuffing, plus interframe space
-    load = sum(worst_bits * 1000.0 / m.cycle_time for m in cdb.messages) / 500_000
+    load = sum(worst_bits * 1000.0 / m.cycle_time for m in cdb.messages if not is_diagnostic(m)) / 500_000
     assert load < 0.35
 
 
