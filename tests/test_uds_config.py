@@ -79,3 +79,58 @@ def test_default_nvm_path_follows_xdg_state_home(monkeypatch, tmp_path):
     assert default_nvm_path() == tmp_path / "sbw-fdi" / "nvm.bin"
     monkeypatch.setenv("XDG_STATE_HOME", "relative")
     assert default_nvm_path().parts[-4:] == (".local", "state", "sbw-fdi", "nvm.bin")
+
+
+# ------------------------------------------------------------------ sbw-ecu's diagnostic flags
+
+import uuid  # noqa: E402
+
+import can  # noqa: E402
+
+from ecu.cli import main  # noqa: E402
+from ecu.uds.nvm import decode  # noqa: E402
+from sbwbus.clock import FakeClock  # noqa: E402
+
+
+def run_ecu(*flags: str) -> int:
+    return main(["-i", "virtual", "-c", f"test-uds-cli-{uuid.uuid4().hex}", "--duration", "0.05", *flags],
+                clock=FakeClock())
+
+
+@pytest.mark.parametrize("flags, expected", [
+    (("--uds-request-id", "0x800"), "11-bit CAN ID"),
+    (("--uds-request-id", "0x7E8"), "must be distinct"),
+    (("--nvm-min-interval", "nan"), "--nvm-min-interval"),
+    (("--uds-config", "/nonexistent/uds.toml"), "UDS configuration file not found"),
+])
+def test_bad_diagnostic_flags_exit_2_with_one_line(flags, expected, capsys):
+    assert run_ecu(*flags) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("sbw-ecu: error: ") and expected in err[0], err
+
+
+def test_a_corrupt_fault_memory_is_one_line_kept_aside_and_the_ecu_runs(tmp_path, capsys):
+    nvm = tmp_path / "nvm.bin"
+    nvm.write_bytes(b"SBW-NVM\n" + bytes(40))
+    config = write(tmp_path, f'[uds]\nsecret_hex = "{SECRET_HEX}"\n')
+    assert run_ecu("--nvm", str(nvm), "--uds-config", str(config)) == 0
+    err = capsys.readouterr().err
+    refused = [line for line in err.splitlines() if "refused" in line]
+    assert len(refused) == 1 and "kept as" in refused[0], err
+    assert (tmp_path / "nvm.bin.bad").read_bytes() == b"SBW-NVM\n" + bytes(40)
+    assert SECRET_HEX not in err and "secret=configured" in err
+    image = decode(nvm.read_bytes())                       # written at the stop
+    nvm_record = next(r for r in image.dtcs if r.number == 0x5A1044)
+    assert nvm_record.status & 0x09 == 0x09 and nvm_record.occurrences == 1
+
+
+def test_no_uds_sends_only_the_cyclic_frames_and_writes_nothing(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path))
+    channel = f"test-uds-cli-{uuid.uuid4().hex}"
+    with can.Bus(interface="virtual", channel=channel) as tester:
+        assert main(["-i", "virtual", "-c", channel, "--duration", "0.03", "--no-uds"], clock=FakeClock()) == 0
+        frames = {tester.recv(timeout=0).arbitration_id for _ in range(15)}
+    assert frames == {0x200, 0x201, 0x202, 0x210, 0x211}
+    assert not (tmp_path / "sbw-fdi").exists()
+    assert run_ecu() == 0
+    assert (tmp_path / "sbw-fdi" / "nvm.bin").is_file()        # the default path
