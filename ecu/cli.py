@@ -5,6 +5,8 @@ Usage::
     sbw-ecu [-i IFACE] [-c CHANNEL] [-b BITRATE] [--fd] [--data-bitrate R] [...python-can...]
             [--period S] [--calibration FILE] [--dbc FILE] [--timeout-cycles N] [--duration S]
             [--table-cache DIR | --no-table-cache]
+            [--nvm PATH] [--nvm-min-interval S] [--uds-config FILE] [--uds-request-id ID]
+            [--uds-response-id ID] [--uds-functional-id ID] [--no-uds]
     sbw-ecu replay LOG [--out DIR] [--period S] [--calibration FILE] [--dbc FILE]
             [--timeout-cycles N]
 
@@ -12,7 +14,7 @@ Bus flags are python-can's own (``can.cli.add_bus_arguments``; ``--bus-kwargs`` 
 :mod:`sbwbus.bus`).  With no interface flag, a
 python-can config file or the ``CAN_*`` environment decides; only when nothing names an
 interface is SocketCAN used (:mod:`sbwbus.bus`).  The effective configuration and the bus
-load are printed to stderr at start.  The core's speed tables come from the table cache
+load are printed to stderr at start.  The UDS diagnostic node and its flags: :mod:`ecu.diagcli`.  The core's speed tables come from the table cache
 (:mod:`ecu.tablecache`; default ``$XDG_CACHE_HOME/sbw-fdi`` or ``~/.cache/sbw-fdi``).
 
 Exit status: 0 after a clean stop (SIGINT, SIGTERM, ``--duration``); 2 for a bad flag, DBC,
