@@ -36,7 +36,8 @@ from benchmarks.buscycle import record_frames
 from benchmarks.timing import sample_statistics
 from ecu.app import EcuApp
 from ecu.calibration import load_calibration
-from ecu.diag import EcuDiagnostics, NvmStore, PersistentState, calibration_document
+from ecu.diag import EcuDiagnostics, PersistentState, calibration_document
+from ecu.nvmstore import NvmStore
 from ecu.fdi.core import EcuCore
 from ecu.uds.config import UdsSettings
 from ecu.udstransport import DrainTransport

@@ -28,7 +28,6 @@ import collections
 import dataclasses
 import os
 import secrets
-import threading
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
@@ -43,7 +42,8 @@ from ecu.uds.dispatcher import Application, DiagnosticServer, ServerConfig
 from ecu.uds.dtc import SnapshotValues
 from ecu.uds.memory import DtcMemory, InputHealth, candidate_mask, monitor_results
 from ecu.uds.nvm import CommitScheduler, NvmImage, encode
-from ecu.uds.nvmfile import LoadResult, load, write_atomic
+from ecu.nvmstore import NvmStore
+from ecu.uds.nvmfile import LoadResult
 from ecu.uds.services import NEGATIVE_RESPONSE_SID, POSITIVE_RESPONSE_OFFSET, Nrc, ResetType, negative_response
 from ecu.uds.tuning import TuningStore
 from sbwbus.errors import ConfigError
@@ -70,129 +70,6 @@ def calibration_document(path: str | Path | None) -> tuple[dict[str, Any], str]:
             return tomllib.load(handle), str(file)
     except (OSError, tomllib.TOMLDecodeError) as error:
         raise ConfigError(f"calibration file cannot be read: {error}", str(file)) from None
-
-
-class NvmStore:
-    """Writes of the NVM image to ``path``: inline, or on one writer thread.
-
-    Parameters
-    ----------
-    path:
-        The NVM file; None keeps nothing (every write succeeds at once).
-    background:
-        True: :meth:`submit` hands the bytes to a writer thread that keeps only the latest
-        image (a later image holds every earlier change); False: written inline.
-
-    Attributes
-    ----------
-    errors : int
-        Failed writes (``OSError``); the last message in :attr:`last_error`.
-    writes : int
-        Completed writes.
-    """
-
-    def __init__(self, path: str | Path | None, background: bool = False) -> None:
-        self.path = None if path is None else Path(path)
-        self.errors = 0
-        self.writes = 0
-        self.last_error: str | None = None
-        self._submitted = 0
-        self._written = 0
-        self._failed = 0
-        self._latest: tuple[int, bytes] | None = None
-        self._closing = False
-        self._condition = threading.Condition()
-        self._thread = None
-        if self.path is not None and background:
-            self._thread = threading.Thread(target=self._loop, name="uds-nvm-writer", daemon=True)
-            self._thread.start()
-
-    def load(self) -> LoadResult:
-        """Read the image (:func:`ecu.uds.nvmfile.load`; creates the directory)."""
-        if self.path is None:
-            return LoadResult(None)
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as error:
-            return LoadResult(None, f"fault memory {self.path}: directory cannot be created "
-                                    f"({error.strerror}); starting a fresh memory")
-        return load(self.path)
-
-    def submit(self, data: bytes) -> int:
-        """Write ``data``; return its generation for :meth:`status`."""
-        with self._condition:
-            self._submitted += 1
-            generation = self._submitted
-            if self.path is None:
-                self._written = generation
-                return generation
-            if self._thread is None:
-                self._write(generation, data)
-            else:
-                self._latest = (generation, bytes(data))
-                self._condition.notify()
-            return generation
-
-    def status(self, generation: int) -> bool | None:
-        """True once ``generation`` (or a later image) is on disk, False when its write failed,
-        None while pending."""
-        with self._condition:
-            if self._written >= generation:
-                return True
-            if self._failed >= generation:
-                return False
-            return None
-
-    @property
-    def idle(self) -> bool:
-        """No write pending."""
-        with self._condition:
-            return max(self._written, self._failed) >= self._submitted
-
-    def _write(self, generation: int, data: bytes) -> None:
-        try:
-            write_atomic(self.path, data)
-        except OSError as error:
-            self.errors += 1
-            self.last_error = f"{self.path}: {error.strerror or error}"
-            self._failed = max(self._failed, generation)
-            return
-        self.writes += 1
-        self._written = max(self._written, generation)
-
-    def _loop(self) -> None:
-        with self._condition:
-            while True:
-                while self._latest is None and not self._closing:
-                    self._condition.wait()
-                if self._latest is None:
-                    return
-                generation, data = self._latest
-                self._latest = None
-                self._condition.release()
-                try:
-                    write_atomic(self.path, data)
-                    error = None
-                except OSError as failure:
-                    error = failure
-                finally:
-                    self._condition.acquire()
-                if error is None:
-                    self.writes += 1
-                    self._written = max(self._written, generation)
-                else:
-                    self.errors += 1
-                    self.last_error = f"{self.path}: {error.strerror or error}"
-                    self._failed = max(self._failed, generation)
-
-    def close(self) -> None:
-        """Finish the pending write and stop the writer thread."""
-        if self._thread is not None:
-            with self._condition:
-                self._closing = True
-                self._condition.notify()
-            self._thread.join()
-            self._thread = None
 
 
 class PersistentState:

@@ -20,7 +20,8 @@ import dataclasses
 from collections.abc import Callable
 
 from ecu.app import EcuApp
-from ecu.diag import EcuDiagnostics, NvmStore, PersistentState, calibration_document, default_nvm_path
+from ecu.diag import EcuDiagnostics, PersistentState, calibration_document, default_nvm_path
+from ecu.nvmstore import NvmStore
 from ecu.uds.config import UdsAddresses, UdsSettings, load_uds_settings
 from ecu.udstransport import open_transport
 from sbwbus.errors import ConfigError

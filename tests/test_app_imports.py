@@ -10,7 +10,8 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 SHELL = ["sbwbus/clock.py", "sbwbus/runner.py", "sbwbus/bus.py", "sbwbus/busopen.py", "sbwbus/busload.py",
          "ecu/app.py", "ecu/inputs.py", "ecu/frames.py", "ecu/cli.py", "ecu/replay.py",
-         "plant/app.py", "plant/cli.py", "sbwsim/buslockstep.py"]
+         "plant/app.py", "plant/cli.py", "sbwsim/buslockstep.py",
+         "ecu/diag.py", "ecu/udstransport.py", "ecu/diagcli.py", "ecu/nvmstore.py"]
 
 
 #: Modules allowed wide ``except Exception`` (how many): the call into python-can's drivers,

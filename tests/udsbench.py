@@ -31,7 +31,8 @@ from udsoncan.connections import PythonIsoTpConnection
 
 from ecu.app import EcuApp
 from ecu.calibration import load_calibration
-from ecu.diag import EcuDiagnostics, NvmStore, PersistentState, calibration_document
+from ecu.diag import EcuDiagnostics, PersistentState, calibration_document
+from ecu.nvmstore import NvmStore
 from ecu.fdi.core import EcuCore
 from ecu.uds.config import UdsSettings
 from ecu.uds.dids import DIDS, Identification
