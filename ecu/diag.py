@@ -150,7 +150,6 @@ class EcuDiagnostics(Application):
         self._now_s = now_s
         self._commit_generation: int | None = None
         self._reset: ResetType | None = None
-        self._self_test_ok = True
 
     # -- the period ---------------------------------------------------------------------------
 
