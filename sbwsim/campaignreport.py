@@ -1,0 +1,233 @@
+"""The report of a campaign: ``DIR/report/report.md``, ``cells.json`` and PNG plots.
+
+Per cell (axis values and period, seeds pooled) the statistics of :mod:`sbwsim.campaignstats`.
+Plots, each drawn when the campaign has its axes (the markdown says which were not):
+
+* ``detection_heatmap.png``: detection delay median over ``fault_magnitude`` × ``speed_m_s``
+  (runs of the other axes pooled; a sampled axis is cut into :data:`BINS` equal bins);
+* ``isolation_rate.png``: isolation rate with its Wilson interval over the first numeric axis;
+* ``roc.png``: the trade-off over a ``false_alarms_per_hour`` (decision threshold) sweep:
+  measured non-ok episodes and confirmed false alarms per hour against the detection delay.
+
+``python -m sbwsim.campaignreport CAMPAIGN.toml DIR`` rewrites the report of a store.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from sbwsim.campaignspec import AXES, Campaign, RunSpec, expand, load_campaign
+from sbwsim.campaignstats import cell_statistics, group_cells, jsonable, poisson_rate, proportion, quantile_ci
+from sbwsim.campaignstore import CampaignStore, atomic_write_bytes
+from sbwsim.quality import evaluate, format_verdict, summarize, verdict_counts
+
+REPORT_DIR = "report"
+BINS = 8
+_DPI = 110
+
+
+def _save(figure: Figure, path: Path) -> None:
+    FigureCanvasAgg(figure)
+    figure.savefig(path, dpi=_DPI)
+
+
+def _levels(values: list[float]) -> tuple[list[float], np.ndarray]:
+    """The distinct values (up to 12) or :data:`BINS` equal-width bin centres, and each value's level."""
+    distinct = sorted(set(values))
+    if len(distinct) <= 12:
+        return distinct, np.array([distinct.index(v) for v in values])
+    edges = np.linspace(min(values), max(values), BINS + 1)
+    index = np.clip(np.digitize(values, edges[1:-1]), 0, BINS - 1)
+    return list((edges[:-1] + edges[1:]) / 2), index
+
+
+def _pooled(runs: list[tuple[dict, dict]], axes: tuple[str, ...]) -> dict[tuple, list[dict]]:
+    groups: dict[tuple, list[dict]] = {}
+    for cell, record in runs:
+        groups.setdefault(tuple(cell[a] for a in axes), []).append(record)
+    return groups
+
+
+def _delays(records: list[dict], key: str) -> list[float]:
+    return [math.inf if f[key] is None else f[key] for r in records for f in r["metrics"]["faults"]]
+
+
+def plot_heatmap(runs: list[tuple[dict, dict]], path: Path, seed: int) -> bool:
+    """Detection delay median over fault magnitude × speed; False when an axis is missing."""
+    if not runs or not all(axis in runs[0][0] for axis in ("fault_magnitude", "speed_m_s")):
+        return False
+    magnitudes, mi = _levels([cell["fault_magnitude"] for cell, _ in runs])
+    speeds, si = _levels([cell["speed_m_s"] for cell, _ in runs])
+    grid = np.full((len(speeds), len(magnitudes)), np.nan)
+    for s in range(len(speeds)):
+        for m in range(len(magnitudes)):
+            records = [record for (cell, record), a, b in zip(runs, mi, si) if a == m and b == s]
+            stat = quantile_ci(_delays(records, "detection_delay_s"), 0.5, seed) if records else None
+            if stat is not None:
+                grid[s, m] = stat["value"] if math.isfinite(stat["value"]) else np.nan
+    figure = Figure(figsize=(6.4, 4.8))
+    axis = figure.add_subplot()
+    image = axis.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+    axis.set_xticks(range(len(magnitudes)), [f"{v:.3g}" for v in magnitudes], rotation=45)
+    axis.set_yticks(range(len(speeds)), [f"{v:.3g}" for v in speeds])
+    axis.set_xlabel("fault magnitude (fault unit)")
+    axis.set_ylabel("speed [m/s]")
+    axis.set_title("detection delay median [s] (blank: never detected)")
+    figure.colorbar(image, ax=axis, label="s")
+    figure.tight_layout()
+    _save(figure, path)
+    return True
+
+
+def _first_numeric_axis(campaign: Campaign) -> str | None:
+    numeric = [axis for axis in campaign.axes if AXES[axis][0] == "number"]
+    return "fault_magnitude" if "fault_magnitude" in numeric else (numeric[0] if numeric else None)
+
+
+def plot_isolation(runs: list[tuple[dict, dict]], axis_name: str | None, path: Path) -> bool:
+    """Isolation rate (Wilson interval) over ``axis_name``; False without that axis or injections."""
+    if axis_name is None or not runs:
+        return False
+    levels, index = _levels([cell[axis_name] for cell, _ in runs])
+    rates = []
+    for level in range(len(levels)):
+        faults = [f for (cell, record), i in zip(runs, index) if i == level for f in record["metrics"]["faults"]]
+        rates.append(proportion(sum(f["isolated"] for f in faults), len(faults)))
+    if all(rate is None for rate in rates):
+        return False
+    x = [level for level, rate in zip(levels, rates) if rate is not None]
+    kept = [rate for rate in rates if rate is not None]
+    value = np.array([r["value"] for r in kept])
+    errors = np.array([[r["value"] - r["low"] for r in kept], [r["high"] - r["value"] for r in kept]])
+    figure = Figure(figsize=(6.4, 4.0))
+    axis = figure.add_subplot()
+    axis.errorbar(x, value, yerr=errors, marker="o", capsize=3)
+    axis.set_ylim(-0.02, 1.02)
+    axis.set_xlabel(axis_name)
+    axis.set_ylabel("isolation rate (95 % Wilson)")
+    axis.grid(True, alpha=0.3)
+    figure.tight_layout()
+    _save(figure, path)
+    return True
+
+
+def roc_points(runs: list[tuple[dict, dict]], seed: int) -> list[dict]:
+    """Per ``false_alarms_per_hour`` value: measured event rates per hour and detection delay median."""
+    if not runs or "false_alarms_per_hour" not in runs[0][0]:
+        return []
+    points = []
+    for (threshold,), records in sorted(_pooled(runs, ("false_alarms_per_hour",)).items()):
+        hours = sum(r["metrics"]["duration_s"] for r in records) / 3600.0
+        points.append({
+            "false_alarms_per_hour": threshold,
+            "non_ok_episodes_per_h": poisson_rate(sum(len(r["metrics"]["non_ok_episodes"]) for r in records), hours),
+            "false_alarms_per_h": poisson_rate(sum(r["metrics"]["false_alarms"] for r in records), hours),
+            "detection_median_s": quantile_ci(_delays(records, "detection_delay_s"), 0.5, seed),
+        })
+    return points
+
+
+def plot_roc(points: list[dict], path: Path) -> bool:
+    """The trade-off of :func:`roc_points`; False when there is no threshold sweep."""
+    usable = [p for p in points if p["detection_median_s"] is not None]
+    if len(usable) < 2:
+        return False
+    figure = Figure(figsize=(6.4, 4.4))
+    axis = figure.add_subplot()
+    delay = [p["detection_median_s"]["value"] for p in usable]
+    for key, label in (("non_ok_episodes_per_h", "non-ok episodes (detections without fault)"),
+                       ("false_alarms_per_h", "confirmed false alarms")):
+        rate = [p[key]["value"] for p in usable]
+        axis.plot(rate, delay, marker="o", label=label)
+    for p, d in zip(usable, delay):
+        axis.annotate(f"{p['false_alarms_per_hour']:g}/h", (p["non_ok_episodes_per_h"]["value"], d),
+                      fontsize=7, xytext=(3, 3), textcoords="offset points")
+    axis.set_xlabel("measured events per hour")
+    axis.set_ylabel("detection delay median [s]")
+    axis.set_title("threshold sweep: declared false_alarms_per_hour")
+    axis.legend(fontsize=8)
+    axis.grid(True, alpha=0.3)
+    figure.tight_layout()
+    _save(figure, path)
+    return True
+
+
+def _show(stat: dict | None, scale: float = 1.0, digits: int = 3) -> str:
+    if stat is None:
+        return "-"
+
+    def one(value: float) -> str:
+        return "never" if math.isinf(value) else f"{value * scale:.{digits}f}"
+
+    return f"{one(stat['value'])} [{one(stat['low'])}, {one(stat['high'])}]"
+
+
+def _cell_text(cell: dict) -> str:
+    return ", ".join(f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}" for key, value in cell.items())
+
+
+def markdown(campaign: Campaign, cells: list[dict], drawn: dict[str, bool], verdicts: list[dict], runs: int) -> str:
+    """The text of ``report.md``."""
+    lines = [f"# Campaign `{campaign.name}`", "", campaign.description or "", "",
+             f"{runs} runs from `{campaign.source}`; axes: {', '.join(campaign.axes)}; periods "
+             f"{', '.join(f'{p:g}' for p in campaign.periods_s)} s; seeds 1..{campaign.replicates}. "
+             f"Intervals are 95 %: Wilson for rates, exact Poisson for events per hour, seeded bootstrap "
+             f"({campaign.seed}) for quantiles; 'never' = a quantile in the misses.", "",
+             "| cell | runs | detected | det. median [s] | det. p90 [s] | isolated | iso. median [s] | "
+             "rmse median [%] | false alarms /h | non-ok /h |", "|" + "---|" * 10]
+    for c in cells:
+        lines.append(f"| {_cell_text(c['cell'])} | {c['runs']} | {_show(c['detection_rate'], digits=2)} | "
+                     f"{_show(c['detection_median_s'])} | {_show(c['detection_p90_s'])} | "
+                     f"{_show(c['isolation_rate'], digits=2)} | {_show(c['isolation_median_s'])} | "
+                     f"{_show(c['rmse_median'], 100, 1)} | {_show(c['false_alarms_per_h'], digits=1)} | "
+                     f"{_show(c['non_ok_episodes_per_h'], digits=1)} |")
+    lines.append("")
+    for name, title, needs in (("detection_heatmap", "Detection delay over magnitude × speed",
+                                "axes fault_magnitude and speed_m_s"),
+                               ("isolation_rate", "Isolation rate", "a numeric axis with injected faults"),
+                               ("roc", "False alarms / detection delay over the threshold sweep",
+                                "a false_alarms_per_hour axis with two or more values")):
+        lines += [f"## {title}", ""]
+        lines.append(f"![{name}]({name}.png)" if drawn[name] else f"Not drawn: it needs {needs}.")
+        lines.append("")
+    if verdicts:
+        lines += ["## Targets", "", "```", *map(format_verdict, verdicts), "```", "", verdict_counts(verdicts) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(store: CampaignStore, campaign: Campaign, specs: list[RunSpec]) -> Path:
+    """Write ``report.md``, ``cells.json`` and the plots of the runs of ``specs`` in ``store``; return the md path."""
+    stored = store.records()
+    runs = [(spec.cell, json.loads(stored[spec.run_id][1])) for spec in specs if spec.run_id in stored]
+    directory = store.directory / REPORT_DIR
+    directory.mkdir(parents=True, exist_ok=True)
+    cells = [cell_statistics(cell, records, campaign.seed) for cell, records in group_cells(runs)]
+    drawn = {"detection_heatmap": plot_heatmap(runs, directory / "detection_heatmap.png", campaign.seed),
+             "isolation_rate": plot_isolation(runs, _first_numeric_axis(campaign), directory / "isolation_rate.png")}
+    points = roc_points(runs, campaign.seed)
+    drawn["roc"] = plot_roc(points, directory / "roc.png")
+    verdicts = evaluate(campaign.targets, summarize([record for _, record in runs])) if campaign.targets else []
+    document = {"campaign": campaign.name, "runs": len(runs), "cells": cells, "roc": points, "targets": verdicts}
+    atomic_write_bytes(directory / "cells.json", (json.dumps(jsonable(document), indent=1) + "\n").encode())
+    path = directory / "report.md"
+    atomic_write_bytes(path, markdown(campaign, cells, drawn, verdicts, len(runs)).encode())
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m sbwsim.campaignreport CAMPAIGN.toml DIR``: rewrite the report of a store."""
+    campaign_path, directory = sys.argv[1:] if argv is None else argv
+    campaign = load_campaign(campaign_path)
+    print(write_report(CampaignStore(Path(directory)), campaign, expand(campaign)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
