@@ -28,7 +28,7 @@ from pathlib import Path
 from distributed import KilledWorker
 
 from sbwbus.errors import ConfigError
-from sbwsim.campaigncluster import ClusterError, campaign_client, describe
+from sbwsim.campaigncluster import ClusterError, campaign_client, check_scheduler_address, describe
 from sbwsim.campaignreport import write_report
 from sbwsim.campaignrun import Progress, execute
 from sbwsim.campaignspec import Campaign, RunSpec, expand, load_campaign, specs_digest
@@ -97,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     started = time.perf_counter()
     try:
+        if args.scheduler is not None:
+            check_scheduler_address(args.scheduler)
         campaign, specs, store = prepare(args)
     except ConfigError as error:
         print(f"sbw-campaign: {error}", file=sys.stderr)

@@ -117,6 +117,11 @@ def _duration(seconds: float) -> str:
     return f"{hours}h{rest // 60:02d}m" if hours else f"{rest // 60}m{rest % 60:02d}s"
 
 
+def fair_batch_size(runs: int, workers: int, largest: int) -> int:
+    """At most ``largest`` runs per batch, and few enough that each of ``workers`` gets two batches."""
+    return max(1, min(largest, math.ceil(runs / (2 * max(workers, 1)))))
+
+
 def _payload(batch: list[RunSpec]) -> list[tuple[str, dict]]:
     return [(spec.run_id, spec.body) for spec in batch]
 

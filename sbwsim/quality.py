@@ -2,7 +2,12 @@
 and ``sbw-quality --mismatch-sweep [--sweep-duration S] [--sweep-seeds N] [--periods S,S] ...``.
 
 Benchmarks detection, isolation, reconstruction, clearing and false alarms: each scenario with
-and without noise (its ``-clean`` twin), seeds 1..N, each period, in a process pool.  Prints a
+and without noise (its ``-clean`` twin), seeds 1..N, each period.  The suite is a campaign: its
+scenarios, seeds, periods and :data:`TARGETS` are the shipped campaign file
+``sbwsim/campaigns/quality.toml`` (:data:`QUALITY_CAMPAIGN`; ``--quick`` is its ``[quick]``
+table), the flags override them, and the runs go through the campaign engine
+(:func:`sbwsim.campaignrun.execute`) on a loopback Dask ``LocalCluster`` of ``--jobs`` worker
+processes, stored in a temporary directory -- the same runner as ``sbw-campaign``.  Prints a
 row per (scenario, period, fault) and a PASS/FAIL/SKIP (INFO for report-only) line per
 :data:`TARGETS` entry, each value next to its bound; writes all of it with the raw per-run
 metrics to JSON.  Exit 0 even when targets fail; 2 on a bad flag or scenario.
@@ -26,7 +31,6 @@ from sbwbus.blas import limit_threads
 limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
 
 import argparse
-import concurrent.futures
 import dataclasses
 import itertools
 import json
@@ -43,79 +47,39 @@ from pathlib import Path
 
 import numpy as np
 
-from ecu.fdi.model import FAULT_NAMES
-from ecu.fdi.monitor import FaultState
 from plant.scenario import SCENARIO_DIR, list_scenarios, load_scenario
 from sbwbus.errors import ConfigError
-from sbwsim.cli import (OneLineParser, StderrProgress, check_period, name_list, period_list, period_value,
-                        positive_int)
-from sbwsim.lockstep import Trace, run_lockstep
+from sbwsim.campaigncluster import campaign_client
+from sbwsim.campaignrun import Progress, confirmed_alone_s, execute, fair_batch_size
+from sbwsim.campaignspec import (Campaign, RunSpec, Target, expand, load_campaign, run_body, run_id,
+                                 scenario_table, specs_digest)
+from sbwsim.campaignstore import CampaignStore
+from sbwsim.cli import OneLineParser, check_period, name_list, period_list, period_value, positive_int
 
-DEFAULT_SCENARIOS = ("paper-fig6", "paper-fig8", "paper-fig9-11", "yaw-rate-step", "steering-angle-step",
-                     "yaw-rate-ramp", "damping-step", "ill-posed-caf-delta-bias", "no-fault-60s")
-QUICK_SCENARIOS = ("yaw-rate-step", "steering-angle-step", "paper-fig8")
-DEFAULT_PERIODS, DEFAULT_SEEDS, QUICK_SEEDS = (0.01, 0.001), 20, 3
-
-
-@dataclasses.dataclass(frozen=True)
-class Target:
-    """One acceptance target: ``statistic op limit`` for the summary rows of (scenario, period).
-
-    ``fault=None``: every fault row of the scenario must meet it; else only that fault's row.
-    ``op="report"``: no bound, the value is only printed (verdict INFO).
-    """
-
-    label: str
-    scenario: str
-    period_s: float
-    statistic: str
-    op: str
-    limit: float
-    fault: str | None = None
+#: The shipped campaign file of the suite: scenarios (with their -clean twins), seeds, periods,
+#: ``[quick]`` and the ``[[target]]`` table.
+QUALITY_CAMPAIGN = Path(__file__).resolve().parent / "campaigns" / "quality.toml"
+_QUALITY = load_campaign(QUALITY_CAMPAIGN)
+_QUICK = _QUALITY.with_quick()
 
 
-_STEP, _FIG8, _FIG9, _ILL = "sensor step", "paper-fig8", "paper-fig9-11", "ill-posed-caf-delta-bias"
-_YAW, _STEER, _DAMP = "yaw-rate-step", "steering-angle-step", "damping-step"
+def _named(campaign: Campaign) -> tuple[str, ...]:
+    """The campaign's scenarios without their ``-clean`` twins (the flags' form)."""
+    return tuple(name for axis, names in campaign.grid if axis == "scenario" for name in names
+                 if not name.endswith("-clean"))
+
+
+DEFAULT_SCENARIOS, QUICK_SCENARIOS = _named(_QUALITY), _named(_QUICK)
+DEFAULT_PERIODS, DEFAULT_SEEDS, QUICK_SEEDS = _QUALITY.periods_s, _QUALITY.replicates, _QUICK.replicates
+#: The acceptance targets (``[[target]]`` of :data:`QUALITY_CAMPAIGN`): 10 ms and reference noise
+#: (20 seeds), except the 1 ms ``-clean`` ones.
+TARGETS: tuple[Target, ...] = _QUALITY.targets
 #: Scenarios of :data:`DEFAULT_SCENARIOS` with a fault that ends before the run end (clearing,
 #: flapping and stale-confirmation targets).
-FAULT_SCENARIOS = (_FIG8, _FIG9, _YAW, _STEER, "yaw-rate-ramp", _DAMP, _ILL)
+FAULT_SCENARIOS = ("paper-fig8", "paper-fig9-11", "yaw-rate-step", "steering-angle-step", "yaw-rate-ramp",
+                   "damping-step", "ill-posed-caf-delta-bias")
 #: Fault-free scenarios of :data:`DEFAULT_SCENARIOS` (false-alarm targets).
 FAULT_FREE_SCENARIOS = ("no-fault-60s", "paper-fig6")
-#: The acceptance targets: 10 ms and reference noise (20 seeds), except the 1 ms ``-clean`` ones.
-TARGETS = tuple(Target(*row) for row in (
-    (f"{_STEP} detection", _YAW, 0.01, "detection_p90", "<=", 0.05),
-    (f"{_STEP} detection", _STEER, 0.01, "detection_p90", "<=", 0.05),
-    ("fig8 detection", _FIG8, 0.01, "detection_p90", "<=", 0.25),
-    ("damping step detection", _DAMP, 0.01, "detection_p90", "<=", 0.25),
-    ("fig9-11 detection", _FIG9, 0.01, "detection_p90", "<=", 0.2),
-    (f"{_STEP} isolation", _YAW, 0.01, "isolation_p90", "<=", 0.3),
-    (f"{_STEP} isolation", _STEER, 0.01, "isolation_p90", "<=", 0.5),
-    ("fig8 isolation", _FIG8, 0.01, "isolation_p90", "<=", 0.8),
-    ("damping step isolation", _DAMP, 0.01, "isolation_p90", "<=", 0.5),
-    ("fig9-11 both faults isolation", _FIG9, 0.01, "isolation_p90", "<=", 0.8),
-    *((f"clearing: {name}", name, 0.01, "clear_p90", "<=", 0.5) for name in FAULT_SCENARIOS),
-    (f"{_STEP} reconstruction", _YAW, 0.01, "rmse_median", "<=", 0.05),
-    (f"{_STEP} reconstruction", _STEER, 0.01, "rmse_median", "<=", 0.05),
-    ("fig8 reconstruction", _FIG8, 0.01, "rmse_median", "<=", 0.05),
-    ("fig9-11 yaw-rate reconstruction", _FIG9, 0.01, "rmse_median", "<=", 0.10, "yaw_rate_sensor"),
-    ("fig9-11 damping reconstruction", _FIG9, 0.01, "rmse_median", "<=", 0.30, "damping"),
-    *(row for name in FAULT_FREE_SCENARIOS for row in (
-        (f"fault-free false alarms /min: {name}", name, 0.01, "false_alarms_per_min", "<=", 0.1),
-        (f"fault-free non-ok episodes /min: {name}", name, 0.01, "non_ok_episodes_per_min", "report", 0.0))),
-    ("ill-posed: C_af or delta confirmed alone [s], all runs", _ILL, 0.01, "confirmed_alone_s", "<=", 0.0),
-    ("ill-posed: not isolable reported", _ILL, 0.01, "not_isolable_rate", ">=", 1.0),
-    ("1 ms clean detection", f"{_YAW}-clean", 0.001, "detection_p90", "<=", 0.1),
-    ("1 ms clean detection", f"{_STEER}-clean", 0.001, "detection_p90", "<=", 0.1),
-    ("1 ms clean detection", f"{_FIG8}-clean", 0.001, "detection_p90", "<=", 0.1),
-    ("1 ms clean detection", f"{_FIG9}-clean", 0.001, "detection_p90", "<=", 0.1),
-    ("1 ms clean fig8 isolation", f"{_FIG8}-clean", 0.001, "isolation_p90", "<=", 0.3),
-    (f"1 ms clean {_STEP} isolation", f"{_YAW}-clean", 0.001, "isolation_p90", "<=", 0.05),
-    (f"1 ms clean {_STEP} isolation", f"{_STEER}-clean", 0.001, "isolation_p90", "<=", 0.05),
-    *(row for name in FAULT_SCENARIOS for row in (
-        (f"flapping: {name} cycles per injection", name, 0.01, "max_cycles", "<=", 1),
-        (f"flapping: {name} stale confirmations", name, 0.01, "stale", "<=", 0))),
-))
-
 #: ``--mismatch-sweep``: speeds [m/s], swept parameters (``[mismatch]`` keys), fraction, base.
 SWEEP_SPEEDS = (5.0, 10.0, 15.0)
 SWEEP_PARAMETERS = ("mass", "yaw_inertia", "front_cornering_stiffness", "rear_cornering_stiffness")
@@ -146,28 +110,6 @@ def expand_scenarios(names: list[str]) -> list[str]:
         elif name.endswith(".toml") and Path(name[:-5] + "-clean.toml").is_file():
             out.append(name[:-5] + "-clean.toml")
     return list(dict.fromkeys(out))
-
-
-def confirmed_alone_s(trace: Trace) -> dict[str, float]:
-    """Per injected fault: time [s] it was the only confirmed one among ≥ 2 simultaneously active faults."""
-    active = {name: np.zeros(trace.time_s.size, dtype=bool) for name in FAULT_NAMES}
-    for fault in trace.scenario.faults:
-        active[fault.target] |= (trace.time_s >= fault.start_s) & (trace.time_s < fault.end_s)
-    overlap = np.sum([active[name] for name in FAULT_NAMES], axis=0) >= 2
-    confirmed = {name: (trace.states[name] == FaultState.CONFIRMED) & active[name] for name in FAULT_NAMES}
-    result = {}
-    for name in dict.fromkeys(fault.target for fault in trace.scenario.faults):
-        others = np.any([confirmed[other] for other in FAULT_NAMES if other != name], axis=0)
-        result[name] = round(float(np.count_nonzero(overlap & confirmed[name] & ~others)) * trace.period_s, 6)
-    return result
-
-
-def run_one(source: str, period_s: float, seed: int) -> dict:
-    """Run one scenario (name or path) at ``period_s`` with ``seed``; return its raw record."""
-    trace = run_lockstep(source, period_s, seed=seed)
-    noise = any(dataclasses.astuple(trace.scenario.noise))
-    return {"scenario": trace.scenario.name, "source": source, "period_s": period_s, "seed": seed,
-            "noise": noise, "metrics": trace.metrics(), "confirmed_alone_s": confirmed_alone_s(trace)}
 
 
 def quantile(values: list[float], q: float) -> float | None:
@@ -505,25 +447,45 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def run_specs(specs: list[RunSpec], jobs: int, batch_size: int = _QUALITY.batch_size) -> list[dict]:
+    """Run ``specs`` through the campaign engine on ``jobs`` local workers; records in spec order.
+
+    The store is a temporary directory (the JSON report is this command's output).
+    """
+    with tempfile.TemporaryDirectory(prefix="sbw-quality-") as directory:
+        store = CampaignStore.open(Path(directory), {"name": "sbw-quality", "digest": specs_digest(specs)},
+                                   resume=False)
+        with campaign_client(jobs) as client:
+            execute(specs, store, fair_batch_size(len(specs), jobs, batch_size), client,
+                    Progress("sbw-quality", len(specs), 0))
+        stored = store.records()
+    return [json.loads(stored[spec.run_id][1]) for spec in specs]
+
+
 def run_tasks(tasks: list[tuple[str, float, int]], jobs: int) -> list[dict]:
-    """Run every (source, period, seed) task in a process pool; records in task order."""
-    progress = StderrProgress(f"sbw-quality: {len(tasks)} runs", sys.stderr)
-    records: dict[tuple, dict] = {}
-    pool = concurrent.futures.ProcessPoolExecutor(max_workers=jobs)
-    try:
-        futures = {pool.submit(run_one, *task): task for task in tasks}
-        for future in concurrent.futures.as_completed(futures):
-            records[futures[future]] = future.result()
-            progress(len(records) / len(tasks))
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)   # on an error: do not run what is left
-    return [records[task] for task in tasks]
+    """Run every (source, period, seed) task through the campaign engine; records in task order.
+
+    A source is a shipped scenario name or a path (relative to the working directory).
+    """
+    tables: dict[str, dict] = {}
+    specs = []
+    for source, period, seed in tasks:
+        if source not in tables:
+            tables[source] = scenario_table(source, Path.cwd(), source)
+        body = run_body(source, tables[source], period, seed)
+        specs.append(RunSpec(run_id(body), {"scenario": source, "period_s": period, "seed": seed}, body))
+    return run_specs(specs, jobs)
+
+
+def quality_campaign(sources: list[str], periods: tuple[float, ...], seeds: int, quick: bool = False) -> Campaign:
+    """:data:`QUALITY_CAMPAIGN` (its ``[quick]`` variant if ``quick``) with the flags' values."""
+    return dataclasses.replace(_QUICK if quick else _QUALITY, grid=(("scenario", tuple(sources)),),
+                               replicates=seeds, periods_s=tuple(periods), directory=Path.cwd())
 
 
 def run_all(sources: list[str], periods: tuple[float, ...], seeds: int, jobs: int) -> list[dict]:
-    """Run every (source, period, seed) in a process pool; records in that order."""
-    return run_tasks([(source, period, seed) for source in sources for period in periods
-                      for seed in range(1, seeds + 1)], jobs)
+    """Run every (source, period, seed) of the quality campaign with these values; records in that order."""
+    return run_specs(expand(quality_campaign(sources, periods, seeds)), jobs)
 
 
 def run_sweep(runs: list[SweepRun], periods: tuple[float, ...], jobs: int) -> list[dict]:
