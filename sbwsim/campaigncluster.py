@@ -1,8 +1,10 @@
 """Where a campaign runs: a loopback-only Dask ``LocalCluster``, a user's scheduler, or this process.
 
 The local cluster binds its scheduler and its workers to 127.0.0.1 and nothing else (this
-network is closed and monitored); its dashboard is off unless asked for, and then it is on
-127.0.0.1 too.  One worker process per core, one thread each (the runs are pure Python and
+network is closed and monitored).  Its dashboard is off unless asked for, and then it is on
+127.0.0.1 too.  A Dask scheduler and worker always open an HTTP server besides (health,
+Prometheus and HTML info pages); without ``--dashboard`` it serves no route at all and listens
+on a free loopback port (not 8787, which another user's dashboard may hold).  One worker process per core, one thread each (the runs are pure Python and
 numba: threads would only contend for the GIL).
 """
 
@@ -61,6 +63,7 @@ def campaign_client(workers: int, scheduler: str | None = None, dashboard: bool 
     if scheduler is None and workers == 0:
         yield None
         return
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -71,7 +74,10 @@ def campaign_client(workers: int, scheduler: str | None = None, dashboard: bool 
         with client:
             yield client
         return
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host=LOOPBACK,
-                           dashboard_address=DASHBOARD_ADDRESS if dashboard else None)
+    quiet = {} if dashboard else {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
+    with dask.config.set(quiet):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host=LOOPBACK,
+                               dashboard_address=DASHBOARD_ADDRESS if dashboard else None,
+                               scheduler_kwargs=None if dashboard else {"dashboard_address": f"{LOOPBACK}:0"})
     with cluster, Client(cluster) as client:
         yield client

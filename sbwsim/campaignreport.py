@@ -169,21 +169,26 @@ def _show(stat: dict | None, scale: float = 1.0, digits: int = 3) -> str:
     return f"{one(stat['value'])} [{one(stat['low'])}, {one(stat['high'])}]"
 
 
-def _cell_text(cell: dict) -> str:
-    return ", ".join(f"{key}={value:g}" if isinstance(value, float) else f"{key}={value}" for key, value in cell.items())
+def _cell_text(cell: dict, keys: list[str]) -> str:
+    return ", ".join(f"{key}={cell[key]:g}" if isinstance(cell[key], float) else f"{key}={cell[key]}"
+                     for key in keys) or "all runs"
 
 
 def markdown(campaign: Campaign, cells: list[dict], drawn: dict[str, bool], verdicts: list[dict], runs: int) -> str:
     """The text of ``report.md``."""
+    keys = list(cells[0]["cell"]) if cells else []
+    varying = [key for key in keys if len({json.dumps(c["cell"][key]) for c in cells}) > 1]
+    fixed = _cell_text(cells[0]["cell"], [key for key in keys if key not in varying]) if cells else "-"
     lines = [f"# Campaign `{campaign.name}`", "", campaign.description or "", "",
              f"{runs} runs from `{campaign.source}`; axes: {', '.join(campaign.axes)}; periods "
              f"{', '.join(f'{p:g}' for p in campaign.periods_s)} s; seeds 1..{campaign.replicates}. "
              f"Intervals are 95 %: Wilson for rates, exact Poisson for events per hour, seeded bootstrap "
              f"({campaign.seed}) for quantiles; 'never' = a quantile in the misses.", "",
+             f"Same in every cell: {fixed}.", "",
              "| cell | runs | detected | det. median [s] | det. p90 [s] | isolated | iso. median [s] | "
              "rmse median [%] | false alarms /h | non-ok /h |", "|" + "---|" * 10]
     for c in cells:
-        lines.append(f"| {_cell_text(c['cell'])} | {c['runs']} | {_show(c['detection_rate'], digits=2)} | "
+        lines.append(f"| {_cell_text(c['cell'], varying)} | {c['runs']} | {_show(c['detection_rate'], digits=2)} | "
                      f"{_show(c['detection_median_s'])} | {_show(c['detection_p90_s'])} | "
                      f"{_show(c['isolation_rate'], digits=2)} | {_show(c['isolation_median_s'])} | "
                      f"{_show(c['rmse_median'], 100, 1)} | {_show(c['false_alarms_per_h'], digits=1)} | "

@@ -81,14 +81,15 @@ class Progress:
     ``every_s`` seconds (and at the end).  The clock is the driver's, never the workers'.
     """
 
-    def __init__(self, label: str, total: int, skipped: int, stream: TextIO = sys.stderr,
+    def __init__(self, label: str, total: int, skipped: int, stream: TextIO | None = None,
                  every_s: float = 10.0, clock: Callable[[], float] = time.monotonic) -> None:
-        self.label, self.total, self.skipped, self.stream = label, total, skipped, stream
+        self.label, self.total, self.skipped = label, total, skipped
+        self.stream = sys.stderr if stream is None else stream
         self.every_s, self.clock = every_s, clock
         self.done = 0
         self.started = clock()
         self.last = -math.inf
-        self.tty = stream.isatty()
+        self.tty = self.stream.isatty()
 
     def line(self) -> str:
         """The current progress text."""
