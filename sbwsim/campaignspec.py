@@ -40,7 +40,24 @@ A campaign file (TOML) names a base scenario and the axes to sweep::
     fault = "yaw_rate_sensor"      # optional
 
 The axes (:data:`AXES`) act on the base scenario's TOML table (``fault_*`` on its first
-``[[fault]]``) or on the ECU's decision tuning; every expanded scenario is validated by
+``[[fault]]``) or on the ECU's decision tuning::
+
+    scenario               the base scenario itself (grid only)
+    speed_m_s, duration_s  speed (a constant, replacing any profile) [m/s], duration [s]
+    fault_target           target of fault[0] (grid only)
+    fault_shape            step, ramp, triangle, sine, intermittent (grid only); a periodic shape
+                           takes fault_period_s, else the base fault's period, else half its length
+    fault_magnitude        amplitude of fault[0] (its unit: rad/s, rad, or a fraction of nominal)
+    fault_onset_s          start of fault[0] [s]; the end moves with it (same length)
+    fault_length_s         end - start of fault[0] [s]
+    fault_period_s         period of a periodic fault[0] [s]
+    excitation_scale       factor on the excitation's amplitudes (sines, chirp), values (steps), rms
+    noise_scale            factor on every sensor noise sigma
+    mismatch_<parameter>   [mismatch] fraction of mass, yaw_inertia, front/rear_cornering_stiffness,
+                           steering_damping (replaces model_mismatch)
+    false_alarms_per_hour  the ECU's declared false-alarm rate, i.e. its decision threshold
+
+Every expanded scenario is validated by
 :func:`plant.scenario.parse_scenario`, so a value past a physical limit is refused before
 anything runs.
 
