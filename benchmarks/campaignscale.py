@@ -70,12 +70,25 @@ def campaign_specs(runs: int, batch_size: int, duration_s: float) -> list[RunSpe
     return expand(parse_campaign(tomllib.loads(text), "<benchmark>", Path.cwd()))[:runs]
 
 
-def _timed(specs: list[RunSpec], batch_size: int, client) -> float:
-    with tempfile.TemporaryDirectory(prefix="sbw-scale-") as directory:
-        store = CampaignStore.open(Path(directory), {"digest": "benchmark"}, resume=False)
-        started = time.perf_counter()
-        execute(specs, store, batch_size, client)
-        return time.perf_counter() - started
+def _cpu_s(client) -> float:
+    """CPU time [s] used so far: by the workers' processes, or by this one without a client."""
+    if client is None:
+        return time.process_time()
+    return sum(client.run(time.process_time).values())
+
+
+def _timed(specs: list[RunSpec], batch_size: int, client, repeat: int) -> tuple[float, float]:
+    """(best wall time, CPU time of that repetition) of the campaign over ``repeat`` repetitions [s]."""
+    best = (math.inf, math.inf)
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory(prefix="sbw-scale-") as directory:
+            store = CampaignStore.open(Path(directory), {"digest": "benchmark"}, resume=False)
+            cpu = _cpu_s(client)
+            started = time.perf_counter()
+            execute(specs, store, batch_size, client)
+            wall = time.perf_counter() - started
+            best = min(best, (wall, _cpu_s(client) - cpu))
+    return best
 
 
 def _warm(client, specs: list[RunSpec]) -> None:
@@ -104,20 +117,20 @@ def overhead_per_task(client, tasks: int) -> float:
     return (time.perf_counter() - started) / tasks
 
 
-def measure(runs: int, batch_size: int, duration_s: float, tasks: int) -> dict:
+def measure(runs: int, batch_size: int, duration_s: float, tasks: int, repeat: int = 3) -> dict:
     """Every number of the table (see the module docstring)."""
     load_before = os.getloadavg()
     specs = campaign_specs(runs, batch_size, duration_s)
     warm = campaign_specs(2, batch_size, duration_s / 2)
     run_batch([(spec.run_id, spec.body) for spec in warm])            # this process, warm
-    result = {"runs": len(specs), "batch_size": batch_size, "duration_s": duration_s,
-              "serial_s": _timed(specs, batch_size, None)}
+    result = {"runs": len(specs), "batch_size": batch_size, "duration_s": duration_s, "repeat": repeat}
+    result["serial_s"], result["cpu_serial_s"] = _timed(specs, batch_size, None, repeat)
     for workers in (1, 2):
         started = time.perf_counter()
         with campaign_client(workers) as client:
             result[f"startup_{workers}_s"] = time.perf_counter() - started
             _warm(client, warm)
-            result[f"wall_{workers}_s"] = _timed(specs, batch_size, client)
+            result[f"wall_{workers}_s"], result[f"cpu_{workers}_s"] = _timed(specs, batch_size, client, repeat)
             result[f"overhead_{workers}_s"] = overhead_per_task(client, tasks)
     result["rate_serial"] = len(specs) / result["serial_s"]
     result["rate_1"] = len(specs) / result["wall_1_s"]
@@ -134,18 +147,20 @@ def table(result: dict) -> str:
     """The result as the text table of docs/campaign-scaling.md."""
     n, b = result["runs"], result["batch_size"]
     tasks = math.ceil(n / b)
-    rows = [("backend", "wall [s]", "runs/s", "vs 1 worker", "start-up [s]", "overhead/task [ms]"),
+    rows = [("backend", "wall [s]", "runs/s", "vs 1 worker", "CPU ms/run", "start-up [s]", "overhead/task [ms]"),
             ("this process (no Dask)", f"{result['serial_s']:.2f}", f"{result['rate_serial']:.2f}",
-             f"{result['rate_serial'] / result['rate_1']:.2f}", "-", "-")]
+             f"{result['rate_serial'] / result['rate_1']:.2f}", f"{1000 * result['cpu_serial_s'] / n:.1f}", "-", "-")]
     for workers in (1, 2):
         rows.append((f"LocalCluster, {workers} worker{'s' if workers > 1 else ''}",
                      f"{result[f'wall_{workers}_s']:.2f}", f"{result[f'rate_{workers}']:.2f}",
                      f"{result[f'rate_{workers}'] / result['rate_1']:.2f}",
-                     f"{result[f'startup_{workers}_s']:.2f}", f"{1000 * result[f'overhead_{workers}_s']:.2f}"))
+                     f"{1000 * result[f'cpu_{workers}_s'] / n:.1f}", f"{result[f'startup_{workers}_s']:.2f}", f"{1000 * result[f'overhead_{workers}_s']:.2f}"))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
     per_run = result["wall_1_s"] / n
-    lines += ["", f"{n} runs of {result['duration_s']:g} s at 10 ms in {tasks} tasks of {b} runs; "
+    lines += ["", f"best of {result['repeat']} repetitions; CPU ms/run: the workers' (or this process's) CPU time "
+                  f"per run in that repetition",
+              f"{n} runs of {result['duration_s']:g} s at 10 ms in {tasks} tasks of {b} runs; "
                   f"parallel efficiency at 2 workers: {100 * result['efficiency_2']:.1f} %",
               f"scheduler overhead per task {1000 * result['overhead_1_s']:.2f} ms (1 worker), "
               f"{1000 * result['overhead_2_s']:.2f} ms (2 workers) against {1000 * per_run * b:.0f} ms of "
@@ -187,7 +202,10 @@ def document(result: dict, command: str) -> str:
         "kernels, the speed tables), so the rates are the steady state of a long campaign; the cluster's "
         "start-up is listed on its own.", "",
         "```", table(result), "```", "",
-        "* **runs/s** = runs / wall time of the campaign on that backend; *vs 1 worker* is the speed-up.",
+        "* **runs/s** = runs / wall time of the campaign on that backend (best of the repetitions); "
+        "*vs 1 worker* is the speed-up. **CPU ms/run** is the CPU time the workers (or this process) spent "
+        "per run: equal CPU per run at 1 and 2 workers means the engine adds no per-run cost, and a lower "
+        "wall-time efficiency is time spent waiting for a core that another process held.",
         "* **parallel efficiency** = rate(2 workers) / (2 x rate(1 worker)).",
         "* **overhead/task**: wall time per empty task (`run_batch([])`) pushed through the same client "
         "with the engine's window of tasks in flight: submit, schedule, run, return the result to the "
@@ -215,10 +233,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch-size", type=int, default=16, help="runs per task (default 16)")
     parser.add_argument("--duration", type=float, default=10.0, help="scenario duration [s] (default 10)")
     parser.add_argument("--tasks", type=int, default=400, help="empty tasks for the overhead (default 400)")
+    parser.add_argument("--repeat", type=int, default=3, help="repetitions per backend, best kept (default 3)")
     parser.add_argument("--json", type=Path, help="write the numbers here")
     parser.add_argument("--doc", type=Path, help="write the markdown page (docs/campaign-scaling.md) here")
     args = parser.parse_args(argv)
-    result = measure(args.runs, args.batch_size, args.duration, args.tasks)
+    result = measure(args.runs, args.batch_size, args.duration, args.tasks, args.repeat)
     print(table(result))
     if args.doc:
         command = "python -m benchmarks.campaignscale " + " ".join(sys.argv[1:] if argv is None else argv)

@@ -21,6 +21,10 @@ DASHBOARD_ADDRESS = f"{LOOPBACK}:8787"
 #: ``--scheduler`` addresses: Dask's TCP or TLS transport, host and port.
 SCHEDULER_ADDRESS = re.compile(r"^(tcp|tls)://[^\s/:]+:\d{1,5}$")
 CONNECT_TIMEOUT_S = 30
+#: Dask settings of the local cluster's workers: no statistical profiler (it samples the task
+#: thread's stack every 10 ms, costly for pure-Python runs; on a cluster of your own set
+#: ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``).
+WORKER_SETTINGS = {"distributed.worker.profile.enabled": False}
 
 
 class ClusterError(SbwError):
@@ -74,8 +78,9 @@ def campaign_client(workers: int, scheduler: str | None = None, dashboard: bool 
         with client:
             yield client
         return
-    quiet = {} if dashboard else {"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}
-    with dask.config.set(quiet):
+    settings = {**WORKER_SETTINGS, **({} if dashboard else {"distributed.scheduler.http.routes": [],
+                                                             "distributed.worker.http.routes": []})}
+    with dask.config.set(settings):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host=LOOPBACK,
                                dashboard_address=DASHBOARD_ADDRESS if dashboard else None,
                                scheduler_kwargs=None if dashboard else {"dashboard_address": f"{LOOPBACK}:0"})
