@@ -212,9 +212,9 @@ def document(result: dict, command: str) -> str:
         f"driver. A task of {b} runs carries {1000 * per_run * b:.0f} ms of work, so the scheduler's share "
         f"is {100 * result['overhead_1_s'] / (per_run * b):.2f} % at this batch size; batches of tens of "
         "runs keep it below 1 % as long as a run takes more than a few milliseconds.",
-        "* **this process** runs the same batches without Dask (`--workers 0`); the difference to one "
-        "worker is the driver's own cost (the Parquet write of each batch) plus the transfer of specs "
-        "and results.", "",
+        "* **this process** runs the same batches without Dask (`--workers 0`), measured first; its "
+        "CPU time per run against the workers' tells extra work from contention (the same code runs in "
+        "both).", "",
         "## Wall time of 10^6 runs", "",
         f"From the measured single-worker rate ({result['rate_1']:.2f} runs/s per core for these "
         f"{result['duration_s']:g}-s runs at 10 ms) and the measured 2-worker efficiency (capped at 95 % "
