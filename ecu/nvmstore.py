@@ -72,7 +72,7 @@ class NvmStore:
                 self._write(generation, data)
             else:
                 self._latest = (generation, bytes(data))
-                self._condition.notify()
+                self._condition.notify_all()     # the writer and any wait_idle
             return generation
 
     def status(self, generation: int) -> bool | None:
@@ -90,6 +90,13 @@ class NvmStore:
         """No write pending."""
         with self._condition:
             return max(self._written, self._failed) >= self._submitted
+
+    def wait_idle(self, timeout_s: float) -> bool:
+        """Block until no write is pending or ``timeout_s`` [s] passed; True when idle.  For
+        callers that step time themselves (lockstep tests, shutdown), never in a period."""
+        with self._condition:
+            return self._condition.wait_for(
+                lambda: max(self._written, self._failed) >= self._submitted, timeout_s)
 
     def _write(self, generation: int, data: bytes) -> None:
         try:
@@ -126,12 +133,13 @@ class NvmStore:
                     self.errors += 1
                     self.last_error = f"{self.path}: {error.strerror or error}"
                     self._failed = max(self._failed, generation)
+                self._condition.notify_all()        # wait_idle
 
     def close(self) -> None:
         """Finish the pending write and stop the writer thread."""
         if self._thread is not None:
             with self._condition:
                 self._closing = True
-                self._condition.notify()
+                self._condition.notify_all()     # the writer and any wait_idle
             self._thread.join()
             self._thread = None

@@ -103,6 +103,12 @@ class Bench:
         return new
 
     def tick(self) -> None:
+        """One lockstep period; a background NVM write submitted in it completes before the next
+        (lockstep time: a write takes less than a period, whatever the real disk's latency)."""
+        self._tick()
+        assert self.nvm.wait_idle(30.0), "the NVM writer did not finish within 30 s"
+
+    def _tick(self) -> None:
         t = self.k * PERIOD_S
         self.plant.tick(self.k, t)
         self.app.tick(self.k, t)
@@ -137,7 +143,7 @@ class Bench:
 
         def tick(k: int, t: float) -> None:
             self.k = k0 + k
-            self.tick()
+            self._tick()
 
         runner = PeriodicRunner(PERIOD_S, tick, MonotonicClock(), stop, LoopStats())
         thread = threading.Thread(target=runner.run, name="bench-live")
