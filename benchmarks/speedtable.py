@@ -14,7 +14,6 @@ from sbwbus.blas import limit_threads
 
 limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
 
-import argparse
 import json
 import os
 import shlex

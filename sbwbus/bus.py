@@ -38,9 +38,7 @@ from __future__ import annotations
 
 import argparse
 import configparser
-import gc
 import json
-import logging
 import os
 import re
 import sys
@@ -52,7 +50,8 @@ import can
 import can.cli
 import can.util
 
-from sbwbus.busopen import PYTHON_CAN_LOGGERS, one_line as _one_line, open_bus, route_python_can_log
+from sbwbus.busopen import one_line as _one_line, route_python_can_log
+from sbwbus.busopen import open_bus as open_bus  # re-exported: the CLIs open the bus through sbwbus.bus
 from sbwbus.errors import BusOpenError, ConfigError
 
 #: Interface used when neither a flag nor any python-can configuration source names one.

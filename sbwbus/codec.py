@@ -38,7 +38,7 @@ from types import MappingProxyType
 from cantools.database.can import Database, Message, Signal
 
 from sbwbus.crc import CRC8_J1850_TABLE, CRC8_J1850_XOROUT
-from sbwbus.dbc import FRAME_LENGTH, E2ELayout, e2e_layout, load_dbc, raw_limits, raw_range
+from sbwbus.dbc import FRAME_LENGTH, E2ELayout, e2e_layout, load_dbc, raw_range
 from sbwbus.e2e import COUNTER_MAX, e2e_crc_start
 
 Values = tuple[float | int, ...]

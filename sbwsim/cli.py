@@ -25,7 +25,7 @@ import math
 import shlex
 import sys
 from pathlib import Path
-from typing import Callable, TextIO
+from typing import TextIO
 
 from ecu.calibration import EcuCalibration, load_calibration
 from ecu.fdi.core import CoreTuning, EcuCore

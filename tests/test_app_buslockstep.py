@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from plant.scenario import load_scenario
 from sbwsim.buslockstep import run_bus_lockstep

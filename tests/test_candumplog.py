@@ -194,7 +194,7 @@ def test_a_bad_line_names_its_number_reason_and_text(bad, reason):
         list(iter_frames([GOOD, "\n", bad + "\n", GOOD]))
     error = raised.value
     assert error.line == 3 and reason in error.reason and not error.truncated
-    assert str(error).startswith(f"line 3: ") and bad.strip()[:20] in str(error)
+    assert str(error).startswith("line 3: ") and bad.strip()[:20] in str(error)
 
 
 def test_a_cut_off_last_line_is_flagged_truncated():

@@ -13,8 +13,6 @@ The filter bank alone is compared with the loop-per-filter oracle in tests/test_
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from pathlib import Path
 
 import numpy as np

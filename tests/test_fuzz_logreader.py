@@ -12,7 +12,6 @@ import contextlib
 import io
 import re
 
-import can
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st

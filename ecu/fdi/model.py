@@ -221,7 +221,6 @@ def discretize_models(models: Sequence[SbwModel], period_s: float) -> tuple[Disc
     count = len(models)
     a_mat = np.stack([model.a_matrix for model in models])
     b_mat = np.stack([model.b_matrix for model in models])
-    m_m = np.stack([model.fault_map_multiplicative for model in models])
     aug = np.zeros((count, 2 * n, 2 * n))
     aug[:, :n, :n] = a_mat * period_s
     aug[:, :n, n:] = np.eye(n) * period_s

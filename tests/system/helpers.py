@@ -205,7 +205,7 @@ class Capture:
             text = f"latest {name}: {last}" if last else f"no {name} frame captured"
             return text + (f"\n{details()}" if details else "")
 
-        return wait_for(find, timeout, interval=0.1, what=what or f"a {name} frame", 
+        return wait_for(find, timeout, interval=0.1, what=what or f"a {name} frame",
                         details=describe)
 
     def frames_after(self, name: str, since: float, count: int, timeout: float = 60.0
