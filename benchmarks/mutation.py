@@ -218,7 +218,7 @@ def _child(tree: Path, selection: list[str], module_name: str | None, code) -> N
         rc = pytest.main(["-x", "-q", "-p", "no:cacheprovider", "-o", "addopts=", "--rootdir", str(tree),
                           *[str(tree / s) for s in selection]])
         os._exit(int(rc))
-    except BaseException:                       # an import-time failure of the mutant: killed
+    except BaseException:  # noqa: BLE001  (the forked child of a mutant: any failure kills it)
         os._exit(3)
 
 

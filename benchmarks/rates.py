@@ -576,7 +576,7 @@ def _wrong_events(records: list[dict]) -> list[str]:
     for r in records:
         if r["spec"]["study"] != MI or not r["wrong_total"]:
             continue
-        def onset(t: float) -> float:          # the latest injection start at or before t
+        def onset(t: float, r: dict = r) -> float:     # the latest injection start at or before t
             return max((i["start"] for i in r["injections"] if i["start"] <= t),
                        default=min(i["start"] for i in r["injections"]))
         events = ", ".join(f"`{e['target']}` at {e['time']:.2f} s (onset + {e['time'] - onset(e['time']):.2f} s)"

@@ -97,7 +97,7 @@ def reader_rows(logs: dict[str, Path], repeat: int) -> list[tuple[str, ...]]:
     for name in ("lockstep.log", "epoch.log"):
         path = logs[name]
         lines = sum(1 for _ in open(path, encoding="ascii"))
-        per = {label: best_cpu(lambda r=reader: r(path), repeat) / lines * 1e6
+        per = {label: best_cpu(lambda r=reader, path=path: r(path), repeat) / lines * 1e6
                for label, reader in (("ours", _ours), ("ours+Message", _ours_messages),
                                      ("can.LogReader", _python_can))}
         rows.append((f"reader {name}", f"{lines}", f"{per['ours']:.2f}",

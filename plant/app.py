@@ -109,7 +109,7 @@ class PlantApp:
 
     def __init__(self, bus: can.BusABC, codec: Codec, simulator: PlantSimulator,
                  truth: bool = False) -> None:
-        for name, signals in plant_requirements(truth).items():
+        for name in plant_requirements(truth):
             if name not in codec:
                 raise ConfigError(f"required message '{name}' is missing", codec.source)
         wanted = dict(SENSOR_SIGNALS) | (dict(TRUTH_SIGNALS) if truth else {})

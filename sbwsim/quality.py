@@ -280,15 +280,15 @@ def format_table(rows: list[dict]) -> str:
         never = "never" if r["fault"] else "-"
         clear_never = "never" if r.get("clear_measured") else "-"
 
-        def new(key: str, text) -> str:
+        def new(key: str, text, r: dict = r) -> str:
             return text(r[key]) if key in r else "n/a"
 
         lines.append((r["scenario"], f"{r['period_s'] * 1000:g}ms", "yes" if r["noise"] else "no",
                       r["fault"] or "-", _cell(r["detection_median"], missing=never),
                       _cell(r["detection_p90"], missing=never), f"{r['isolated']}/{r['injections']}",
                       _cell(r["isolation_median"], missing=never),
-                      new("isolation_p90", lambda v: _cell(v, missing=never)),
-                      new("clear_p90", lambda v: _cell(v, missing=clear_never)),
+                      new("isolation_p90", lambda v, never=never: _cell(v, missing=never)),
+                      new("clear_p90", lambda v, never=clear_never: _cell(v, missing=never)),
                       new("max_cycles", _count), new("stale", _count),
                       _cell(r["rmse_median"], 100, 1), _cell(r["rmse_p90"], 100, 1),
                       f"{r['false_alarms_per_min']:.2f}", new("non_ok_episodes_per_min", lambda v: f"{v:.2f}"),

@@ -104,7 +104,7 @@ def test_eq22_no_phantom_sensor_fault_under_cornering_stiffness_alone(calibratio
     trace = run_method(PaperEq22(calibration), fig8)
     during, before = _window(fig8, 5.0, 10.0), _window(fig8, 2.0, 4.0)
     for name in ("yaw_rate_sensor", "steering_angle_sensor"):
-        rms = lambda mask: float(np.sqrt(np.mean(trace.magnitudes[name][mask] ** 2)))  # noqa: E731
+        rms = lambda mask, name=name: float(np.sqrt(np.mean(trace.magnitudes[name][mask] ** 2)))  # noqa: E731
         assert rms(during) < 1.5 * rms(before) + 1e-4
     estimate = float(np.median(trace.magnitudes["cornering_stiffness"][during]))
     assert -900.0 < estimate < -500.0                                                  # median; pointwise it spikes

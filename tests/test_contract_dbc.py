@@ -247,7 +247,7 @@ def test_golden_frames_freeze_layout_and_data_ids(db, cdb):
 
 
 def test_every_signal_has_unit_range_factor_offset(cdb):
-    for message, signal in all_signals(cdb):
+    for _message, signal in all_signals(cdb):
         assert signal.minimum is not None and signal.maximum is not None, signal.name
         assert signal.minimum < signal.maximum, signal.name
         assert signal.scale != 0 and signal.offset is not None, signal.name

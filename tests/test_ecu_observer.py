@@ -46,7 +46,7 @@ def _reference_torque(t):
     return 1.6 * np.sin(2 * np.pi * 0.5 * t) + 0.8 * np.sin(2 * np.pi * 0.17 * t + 1.0)
 
 
-def _simulate(model, design, steps, x0, z0, sensor_fault=np.zeros(4)):
+def _simulate(model, design, steps, x0, z0, sensor_fault=None):
     """Nominal linear plant (own ZOH, no friction) in lockstep with the observer.
 
     Returns the arrays x[k], z[k], y[k] and the list of ObserverOutput of each period."""
@@ -57,7 +57,7 @@ def _simulate(model, design, steps, x0, z0, sensor_fault=np.zeros(4)):
     xs, zs, ys, outs = [], [], [], []
     for k in range(steps):
         u = np.array([_reference_torque(k * period), 0.0])
-        y = x + sensor_fault
+        y = x + (np.zeros(4) if sensor_fault is None else sensor_fault)
         z_next, out = observer.step(z, u, y)
         xs.append(x), zs.append(z), ys.append(y), outs.append(out)
         x = phi_p @ x + gamma_p @ u

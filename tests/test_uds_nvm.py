@@ -194,7 +194,7 @@ def test_load_missing_file_is_a_fresh_memory(tmp_path):
 
 def test_load_refused_file_sets_it_aside_and_reports_one_line(tmp_path):
     path = tmp_path / "ecu.nvm"
-    for index, suffix in enumerate(("ecu.nvm.bad", "ecu.nvm.bad.1")):
+    for suffix in ("ecu.nvm.bad", "ecu.nvm.bad.1"):
         data = bytearray(encode(sample_image()))
         data[40] ^= 0x10
         path.write_bytes(bytes(data))

@@ -200,7 +200,7 @@ def from_arrays(calibration: EcuCalibration, arrays: Mapping[str, np.ndarray]) -
     grid = SpeedGrid.from_arrays(speeds, period, *(arrays[name] for name in _GRID_FIELDS))
     designs = []
     for i in range(count):
-        def row(name: str) -> np.ndarray:
+        def row(name: str, i: int = i) -> np.ndarray:
             return np.array(arrays[name][i])
 
         model = SbwModel(*(row(name) for name in ("model_a", "model_b", "model_c", "model_m_m", "model_m_s")),

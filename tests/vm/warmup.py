@@ -91,13 +91,13 @@ def product() -> dict:
     period = core.period_s
     plant_steps, ecu_steps = [], []
     for k in range(PRODUCT_STEPS):
-        sample, seconds = _timed(lambda: plant.step_to(k * period))
+        sample, seconds = _timed(lambda k=k: plant.step_to(k * period))
         plant_steps.append(seconds)
         inputs = EcuInputs(sample.measured_sideslip_rad, sample.measured_yaw_rate_rad_per_s,
                            sample.measured_steering_angle_rad,
                            sample.measured_steering_rate_rad_per_s, sample.torque_command_n_m,
                            sample.speed_m_per_s, valid=sample.sideslip_valid)
-        ecu_steps.append(_timed(lambda: core.step(inputs))[1])
+        ecu_steps.append(_timed(lambda inputs=inputs: core.step(inputs))[1])
     return {"import_s": round(import_s, 2), "ecu_core_s": round(core_s, 2),
             "plant_s": round(plant_s, 2),
             "plant_first_step_s": round(plant_steps[0], 3),
