@@ -52,6 +52,8 @@ GRACE_S = 1.0
 
 @dataclasses.dataclass(frozen=True)
 class FaultInterval:
+    """One injected fault episode of the truth: its target and window [s]."""
+
     target: str
     start_s: float
     end_s: float

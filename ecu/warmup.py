@@ -15,6 +15,7 @@ from ecu.fdi.core import EcuCore
 
 
 def main() -> int:
+    """Build the FDI core once (numba compiles and caches its kernels); return 0."""
     start = time.perf_counter()
     EcuCore(load_calibration())
     print(f"sbw-ecu: FDI kernels ready in {time.perf_counter() - start:.1f} s", file=sys.stderr)

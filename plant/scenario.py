@@ -19,8 +19,7 @@ Schema (keys of the tables: :mod:`plant.excitation`, :mod:`plant.faults`)::
 
 Every problem (unknown key at any level, wrong type, NaN/inf, out of range or past a physical
 limit of :mod:`plant.limits`, unknown kind, target or shape, missing required key, start ≥ end)
-raises
-:class:`~sbwbus.errors.ConfigError` with one line naming the file, the key and the value, e.g.
+is a :class:`~sbwbus.errors.ConfigError` with one line naming the file, the key and the value, e.g.
 ``plant/scenarios/x.toml: fault[0].start = 10.0 must be < fault[0].end = 4.0``.
 """
 
@@ -253,6 +252,8 @@ def scenario_with(base: Scenario, *, speed: float | SpeedProfile | Mapping | Non
 
     Parameters
     ----------
+    base : Scenario
+        The scenario to copy (unchanged).
     speed : float or SpeedProfile or mapping, optional
         A constant speed [m/s] > 0 (drops any profile), a :class:`~plant.speed.SpeedProfile`
         or ``{"times": [...], "values": [...]}`` as in a file.

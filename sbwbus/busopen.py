@@ -21,6 +21,7 @@ from sbwbus.errors import BusOpenError
 
 
 def one_line(error: BaseException) -> str:
+    """The message of ``error`` on one line (its type name when the message is empty)."""
     return " ".join(str(error).split()) or type(error).__name__
 
 

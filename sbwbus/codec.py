@@ -20,8 +20,8 @@ Conventions of every :class:`MessageCodec`:
   the message and the signal, so the caller counts it and does not send the frame;
 - the wrong number of values is a ``TypeError`` (our bug, never swallowed).
 
-Example
--------
+Examples
+--------
 >>> db = load_database("dbc/sbw.dbc")
 >>> sas = db["SasSteering"]
 >>> data = sas.encode_protected((0.1, -0.5), counter=3)

@@ -21,7 +21,7 @@ _LINE_BREAKS = str.maketrans({c: repr(c)[1:-1] for c in
 
 
 def one_line(text: str) -> str:
-    """``text`` with its line breaks escaped (a key ``"a\nb"`` from a file shows as ``a\nb``)."""
+    r"""``text`` with its line breaks escaped (a key ``"a\nb"`` from a file shows as ``a\nb``)."""
     return text.translate(_LINE_BREAKS)
 
 

@@ -52,6 +52,7 @@ def render(paths: list[Path]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Print the section rendered from the report files, or write it into ``--update FILE``."""
     args = sys.argv[1:] if argv is None else list(argv)
     readme = None
     if "--update" in args:

@@ -107,6 +107,7 @@ def fault_set_posedness_many(models: Sequence[SbwModel], faults: tuple[str, ...]
     Parameters
     ----------
     models : sequence of SbwModel
+        The nominal models, one per grid speed.
     faults : tuple of str
         Names from :data:`~ecu.fdi.model.FAULT_NAMES`.
     tolerance : float

@@ -18,6 +18,8 @@ import enum
 
 
 class FaultState(enum.IntEnum):
+    """State of one fault in the decision logic (the values go on the bus: FaultState* signals)."""
+
     OK = 0
     SUSPECTED = 1
     CONFIRMED = 2

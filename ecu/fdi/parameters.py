@@ -11,6 +11,8 @@ import dataclasses
 
 @dataclasses.dataclass(frozen=True)
 class VehicleCalibration:
+    """Nominal bicycle-model parameters of the vehicle ([vehicle] of the calibration)."""
+
     mass_kg: float
     yaw_inertia_kg_m2: float
     front_cornering_stiffness_n_per_rad: float
@@ -22,6 +24,8 @@ class VehicleCalibration:
 
 @dataclasses.dataclass(frozen=True)
 class SteeringCalibration:
+    """Nominal front-wheel steering system, eq. (1)-(2) ([steering] of the calibration)."""
+
     inertia_kg_m2: float
     damping_n_m_s_per_rad: float
     ratio: float
@@ -32,6 +36,8 @@ class SteeringCalibration:
 
 @dataclasses.dataclass(frozen=True)
 class ObserverCalibration:
+    """Period and design of the sliding-mode observer ([observer] of the calibration)."""
+
     period_s: float
     poles_rad_per_s: tuple[float, ...]
     lyapunov_q: tuple[float, ...]
@@ -41,6 +47,8 @@ class ObserverCalibration:
 
 @dataclasses.dataclass(frozen=True)
 class NoiseCalibration:
+    """1-sigma measurement noise of the four sensors ([noise] of the calibration)."""
+
     sideslip_rad: float
     yaw_rate_rad_per_s: float
     steering_angle_rad: float

@@ -64,6 +64,8 @@ def monitor_results(states: Mapping[str, FaultState], settled: bool,
         Whether the FDI's verdicts are current (observer sliding or reaching, inputs valid).
     inputs:
         Per input message its :class:`InputHealth`; a message not listed gives NOT_COMPLETED.
+    table:
+        The DTC definitions to evaluate (default :data:`DTC_TABLE`).
     """
     results: dict[int, MonitorResult] = {}
     not_completed = MonitorResult.NOT_COMPLETED

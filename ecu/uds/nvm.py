@@ -1,9 +1,9 @@
-"""The persistent image of the fault memory, the security lockout and the tuning, pure codec.
+r"""The persistent image of the fault memory, the security lockout and the tuning, pure codec.
 
 Layout (big-endian)::
 
     offset  size  field
-    0       8     magic b"SBW-NVM\\n"
+    0       8     magic b"SBW-NVM\n"
     8       2     format version (1)
     10      4     fingerprint of the DTC table (CRC-32 of its DTC numbers in order)
     14      4     payload length N
