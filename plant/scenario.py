@@ -17,9 +17,9 @@ Schema (keys of the tables: :mod:`plant.excitation`, :mod:`plant.faults`)::
                                  #           (1-sigma, SI, ≥ 0, missing = 0); omit = noise-free
     [[fault]]                    # zero or more
 
-Every problem (unknown key at any level, wrong type, NaN/inf, out of range or past a physical
-limit of :mod:`plant.limits`, unknown kind, target or shape, missing required key, start ≥ end)
-is a :class:`~sbwbus.errors.ConfigError` with one line naming the file, the key and the value, e.g.
+Every problem (unknown key at any level, wrong type, NaN/inf, out of range or past a physical limit of
+:mod:`plant.limits`, unknown kind, target or shape, missing required key, start ≥ end) is a
+:class:`~sbwbus.errors.ConfigError` with one line naming the file, the key and the value, e.g.
 ``plant/scenarios/x.toml: fault[0].start = 10.0 must be < fault[0].end = 4.0``.
 """
 
@@ -168,10 +168,7 @@ def parse_scenario(table: dict, source: str) -> Scenario:
     name = top.text("name")
     if not name.strip():
         raise top.fail("name", "must not be empty")
-    seed = top.raw("seed", False)
-    seed = 0 if seed is MISSING else seed
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"seed = {seed!r} must be an integer >= 0", source)
+    seed = top.integer("seed", default=0)
     mismatch = top.number("model_mismatch", default=0.0, minimum=-1.0, strict=True)
     if mismatch >= 1.0:
         raise top.fail("model_mismatch", "must be < 1")
