@@ -7,6 +7,8 @@ order of the ECU's messages:
   timeout / CRC / counter comm-fault flags (signals ``<Message>Timeout``, ``<Message>CrcError``,
   ``<Message>CounterError``), and the not-isolable candidate mask;
 - ``EcuSensorFault``, ``EcuParamFault`` (E2E): reconstructed magnitudes [SI];
+- ``EcuVirtualSensors`` (E2E): yaw rate and steering angle with a confirmed sensor fault removed,
+  each with its qualifier, and the observer's sideslip (:mod:`ecu.fdi.virtual`);
 - ``EcuHealth``: loop overruns, worst execution time, RX error frames and timeouts;
 - ``EcuRxErrors``: bad DLC, bad CRC, counter errors, unknown IDs.
 
@@ -21,6 +23,7 @@ from collections.abc import Mapping
 from types import MappingProxyType
 
 from ecu.fdi.core import EcuOutputs
+from ecu.fdi.virtual import VirtualSensors
 from ecu.inputs import InputReceiver
 from ecu.fdi.model import FAULT_NAMES
 from sbwbus.codec import Codec, MessageCodec
@@ -37,8 +40,15 @@ FAULT_SIGNALS: Mapping[str, tuple[str, str, str, int]] = MappingProxyType({
 STATUS = "EcuFaultStatus"
 HEALTH = "EcuHealth"
 RX_ERRORS = "EcuRxErrors"
+VIRTUAL = "EcuVirtualSensors"
+#: Signals of ``EcuVirtualSensors`` in DBC order, from the fields of :class:`VirtualSensors`.
+VIRTUAL_SIGNALS: Mapping[str, str] = MappingProxyType({
+    "YawRateQualifier": "yaw_rate_qualifier", "SteerAngleQualifier": "steering_angle_qualifier",
+    "YawRateCorrected": "yaw_rate_rad_per_s", "SteerAngleCorrected": "steering_angle_rad",
+    "SideslipEst": "sideslip_rad", "SideslipEstValid": "sideslip_valid",
+})
 FLAG_SUFFIXES = ("Timeout", "CrcError", "CounterError")
-OUTPUT_MESSAGES = (STATUS, "EcuSensorFault", "EcuParamFault", HEALTH, RX_ERRORS)
+OUTPUT_MESSAGES = (STATUS, "EcuSensorFault", "EcuParamFault", VIRTUAL, HEALTH, RX_ERRORS)
 
 
 class OutputEncoder:
@@ -77,6 +87,7 @@ class OutputEncoder:
         for fault, (_, signal, message, _) in FAULT_SIGNALS.items():
             self._checked(self._messages[message], [signal])
             self._magnitude_index[fault] = (message, self._messages[message].index(signal))
+        self._checked(self._messages[VIRTUAL], list(VIRTUAL_SIGNALS))
         self._checked(self._messages[HEALTH],
                       ["LoopOverruns", "WorstExecTime", "RxErrorFrames", "RxTimeouts"])
         self._checked(self._messages[RX_ERRORS],
@@ -102,6 +113,7 @@ class OutputEncoder:
                 self.nan_frames += 1
                 continue
             frames.append((self._messages[name].frame_id, self._protectors[name].protect(values)))
+        frames.append(self._virtual(outputs.virtual))
         counters = self.receiver.counters
         health = self._messages[HEALTH]
         frames.append((health.frame_id, health.encode(health.from_dict({
@@ -112,6 +124,13 @@ class OutputEncoder:
             "RxBadDlc": counters.bad_dlc, "RxBadCrc": counters.bad_crc,
             "RxCounterErrors": counters.counter_errors, "RxUnknownIds": counters.unknown_ids}))))
         return frames
+
+    def _virtual(self, virtual: VirtualSensors) -> tuple[int, bytes]:
+        message = self._messages[VIRTUAL]
+        values = {signal: getattr(virtual, field) for signal, field in VIRTUAL_SIGNALS.items()}
+        values = {name: int(value) if isinstance(value, (bool, int)) else value
+                  for name, value in values.items()}
+        return message.frame_id, self._protectors[VIRTUAL].protect(message.from_dict(values))
 
     def _status(self, outputs: EcuOutputs) -> tuple[int, bytes]:
         status = self._messages[STATUS]

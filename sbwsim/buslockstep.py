@@ -27,12 +27,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 import can
-import numpy as np
 
 from ecu.app import EcuApp, EcuAppConfig
 from ecu.calibration import EcuCalibration, load_calibration
 from ecu.fdi.core import CoreTuning, EcuCore
-from ecu.fdi.model import FAULT_NAMES
 from plant.app import PlantApp, plant_requirements
 from plant.scenario import Scenario, load_scenario
 from plant.simulator import PlantSimulator
@@ -40,7 +38,7 @@ from sbwbus.clock import FakeClock
 from sbwbus.codec import load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH
 from sbwbus.runner import PeriodicRunner
-from sbwsim.lockstep import STATE_FIELDS, TRUTH_FIELDS, Trace
+from sbwsim.lockstep import Trace, TraceRecorder
 
 #: Channel name written in bus.log (the virtual channel itself is unique per run).
 LOG_CHANNEL = "vcan0"
@@ -96,7 +94,7 @@ def run_bus_lockstep(scenario: Scenario | str, period_s: float = 0.01,
     codec = load_database(dbc, require=plant_requirements(truth))
     core = EcuCore(calibration, tuning)
     steps = int(round(scenario.duration_s / period_s))
-    recorder = _Recorder(steps)
+    recorder = TraceRecorder(steps)
     channel = f"sbw-lockstep-{os.getpid()}-{uuid.uuid4().hex}"
     with contextlib.ExitStack() as stack:
         buses = [stack.enter_context(can.Bus(interface="virtual", channel=channel,
@@ -114,7 +112,7 @@ def run_bus_lockstep(scenario: Scenario | str, period_s: float = 0.01,
         def tick(k: int, t: float) -> None:
             sample = plant.tick(k, t)
             outputs = ecu.tick(k, t)
-            recorder.record(k, sample, outputs)
+            recorder.record(k, sample.time_s, sample, outputs)
             if writer is not None:
                 _drain_to(log_bus, writer)
             else:
@@ -132,30 +130,3 @@ def _drain_to(bus: can.BusABC, writer: can.CanutilsLogWriter | None) -> None:
         if writer is not None:
             message.channel = LOG_CHANNEL
             writer.on_message_received(message)
-
-
-class _Recorder:
-    """Preallocated trace columns filled one period at a time."""
-
-    def __init__(self, steps: int) -> None:
-        self.time_s = np.empty(steps)
-        self.true_state = np.empty((steps, 4))
-        self.estimated = np.empty((steps, 4))
-        self.truth = {name: np.empty(steps) for name in FAULT_NAMES}
-        self.reconstructed = {name: np.empty(steps) for name in FAULT_NAMES}
-        self.states = {name: np.empty(steps, dtype=np.int8) for name in FAULT_NAMES}
-        self.candidates: list[tuple[str, ...]] = []
-
-    def record(self, k: int, sample, outputs) -> None:
-        self.time_s[k] = sample.time_s
-        self.true_state[k] = [getattr(sample, field) for field in STATE_FIELDS]
-        self.estimated[k] = outputs.estimated_state
-        for name in FAULT_NAMES:
-            self.truth[name][k] = getattr(sample, TRUTH_FIELDS[name])
-            self.reconstructed[name][k] = outputs.magnitudes[name]
-            self.states[name][k] = int(outputs.states[name])
-        self.candidates.append(outputs.candidates)
-
-    def trace(self, scenario: Scenario, period_s: float) -> Trace:
-        return Trace(scenario, period_s, self.time_s, self.true_state, self.estimated,
-                     self.truth, self.reconstructed, self.states, self.candidates)

@@ -11,6 +11,7 @@ from ecu.calibration import EcuCalibration, load_calibration
 from ecu.fdi.core import CoreTuning, EcuCore, EcuInputs
 from ecu.metrics import FaultInterval, score
 from ecu.fdi.model import FAULT_NAMES
+from ecu.fdi.virtual import SENSOR_FAULTS
 from plant.scenario import Scenario, load_scenario
 from plant.simulator import PlantSimulator
 
@@ -22,6 +23,11 @@ TRUTH_FIELDS = {
     "damping": "damping_delta_n_m_s_per_rad",
 }
 STATE_FIELDS = ("sideslip_rad", "yaw_rate_rad_per_s", "steering_angle_rad", "steering_rate_rad_per_s")
+MEASURED_FIELDS = ("measured_sideslip_rad", "measured_yaw_rate_rad_per_s", "measured_steering_angle_rad",
+                   "measured_steering_rate_rad_per_s")
+#: EcuOutputs.virtual fields of each corrected signal: (value, qualifier).
+VIRTUAL_FIELDS = {"yaw_rate": ("yaw_rate_rad_per_s", "yaw_rate_qualifier"),
+                  "steering_angle": ("steering_angle_rad", "steering_angle_qualifier")}
 
 
 @dataclasses.dataclass
@@ -37,6 +43,11 @@ class Trace:
     reconstructed: dict[str, np.ndarray]
     states: dict[str, np.ndarray]
     candidates: list[tuple[str, ...]]
+    #: the plant's sensor readings (n, 4), what the ECU received
+    measured_state: np.ndarray = dataclasses.field(default_factory=lambda: np.empty((0, 4)))
+    #: per corrected signal (``yaw_rate``, ``steering_angle``): EcuVirtualSensors value and qualifier
+    virtual: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    virtual_qualifiers: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
     def intervals(self) -> list[FaultInterval]:
         return [FaultInterval(f.target, f.start_s, f.end_s) for f in self.scenario.faults]
@@ -58,13 +69,7 @@ def run_lockstep(scenario: Scenario | str, period_s: float = 0.01, calibration: 
     core = EcuCore(calibration, tuning)
     plant = PlantSimulator(scenario)
     steps = int(round(scenario.duration_s / period_s))
-    time_s = np.arange(steps) * period_s
-    true_state = np.empty((steps, 4))
-    estimated = np.empty((steps, 4))
-    truth = {name: np.empty(steps) for name in FAULT_NAMES}
-    reconstructed = {name: np.empty(steps) for name in FAULT_NAMES}
-    states = {name: np.empty(steps, dtype=np.int8) for name in FAULT_NAMES}
-    candidates: list[tuple[str, ...]] = []
+    recorder = TraceRecorder(steps)
     report_every = max(1, steps // 20)
     for k in range(steps):
         sample = plant.step_to(k * period_s)
@@ -72,13 +77,44 @@ def run_lockstep(scenario: Scenario | str, period_s: float = 0.01, calibration: 
             sample.measured_sideslip_rad, sample.measured_yaw_rate_rad_per_s,
             sample.measured_steering_angle_rad, sample.measured_steering_rate_rad_per_s,
             sample.torque_command_n_m, sample.speed_m_per_s, valid=sample.sideslip_valid))
-        true_state[k] = [getattr(sample, field) for field in STATE_FIELDS]
-        estimated[k] = out.estimated_state
-        for name in FAULT_NAMES:
-            truth[name][k] = getattr(sample, TRUTH_FIELDS[name])
-            reconstructed[name][k] = out.magnitudes[name]
-            states[name][k] = int(out.states[name])
-        candidates.append(out.candidates)
+        recorder.record(k, k * period_s, sample, out)
         if progress is not None and k % report_every == 0:
             progress(k / steps)
-    return Trace(scenario, period_s, time_s, true_state, estimated, truth, reconstructed, states, candidates)
+    return recorder.trace(scenario, period_s)
+
+
+class TraceRecorder:
+    """Preallocated :class:`Trace` columns, filled one period at a time (both runners use it)."""
+
+    def __init__(self, steps: int) -> None:
+        self.time_s = np.empty(steps)
+        self.true_state = np.empty((steps, 4))
+        self.measured_state = np.empty((steps, 4))
+        self.estimated = np.empty((steps, 4))
+        self.truth = {name: np.empty(steps) for name in FAULT_NAMES}
+        self.reconstructed = {name: np.empty(steps) for name in FAULT_NAMES}
+        self.states = {name: np.empty(steps, dtype=np.int8) for name in FAULT_NAMES}
+        self.candidates: list[tuple[str, ...]] = []
+        self.virtual = {name: np.empty(steps) for name in SENSOR_FAULTS}
+        self.virtual_qualifiers = {name: np.empty(steps, dtype=np.int8) for name in SENSOR_FAULTS}
+
+    def record(self, k: int, time_s: float, sample, outputs) -> None:
+        """Row ``k`` at ``time_s`` [s]: the plant's sample and the ECU's outputs of that period."""
+        self.time_s[k] = time_s
+        self.true_state[k] = [getattr(sample, field) for field in STATE_FIELDS]
+        self.measured_state[k] = [getattr(sample, field) for field in MEASURED_FIELDS]
+        self.estimated[k] = outputs.estimated_state
+        for name in FAULT_NAMES:
+            self.truth[name][k] = getattr(sample, TRUTH_FIELDS[name])
+            self.reconstructed[name][k] = outputs.magnitudes[name]
+            self.states[name][k] = int(outputs.states[name])
+        self.candidates.append(outputs.candidates)
+        for name, (value, qualifier) in VIRTUAL_FIELDS.items():
+            self.virtual[name][k] = getattr(outputs.virtual, value)
+            self.virtual_qualifiers[name][k] = int(getattr(outputs.virtual, qualifier))
+
+    def trace(self, scenario: Scenario, period_s: float) -> Trace:
+        """The recorded run."""
+        return Trace(scenario, period_s, self.time_s, self.true_state, self.estimated, self.truth,
+                     self.reconstructed, self.states, self.candidates, self.measured_state, self.virtual,
+                     self.virtual_qualifiers)

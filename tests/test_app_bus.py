@@ -276,10 +276,10 @@ def codec():
 
 def test_ecu_at_10_ms_on_500_kbit(codec):
     rates = frame_rates(codec, "SBW_ECU", 0.01)
-    assert sum(rates.values()) == pytest.approx(1100.0)       # 11 messages at 100 Hz
+    assert sum(rates.values()) == pytest.approx(1200.0)       # 12 messages at 100 Hz
     load = bus_load(codec, rates, None)
     assert load.bitrate == DEFAULT_ASSUMED_BITRATE and load.bitrate_assumed
-    assert load.fraction == pytest.approx(1100 * 135 / 500_000)
+    assert load.fraction == pytest.approx(1200 * 135 / 500_000)
     assert check_bus_load(load) is None
     assert "assumed" in load.describe()
 
@@ -290,12 +290,12 @@ def test_ecu_outputs_follow_the_ecu_period(codec):
     assert rates["SasSteering"] == pytest.approx(100.0)
     load = bus_load(codec, rates, 500_000)
     assert 0.5 < load.fraction < 1.0
-    assert check_bus_load(load).startswith("warning: bus load 83.7 %")
+    assert check_bus_load(load).startswith("warning: bus load 97.2 %")
 
 
 def test_overload_is_refused_naming_the_load_and_the_limit(codec):
     load = bus_load(codec, frame_rates(codec, "SBW_ECU", 0.01), 125_000)
-    with pytest.raises(ConfigError, match=r"bus load 118\.8 % .* exceeds the limit 100 %"):
+    with pytest.raises(ConfigError, match=r"bus load 129\.6 % .* exceeds the limit 100 %"):
         check_bus_load(load)
 
 

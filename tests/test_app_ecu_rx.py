@@ -70,7 +70,7 @@ class Bench:
         self.k = 0
         self.protectors = {name: E2EProtector(codec[name]) for name in REQUIRED_SIGNALS}
         self.checkers = {name: E2EChecker() for name in
-                         ("EcuFaultStatus", "EcuSensorFault", "EcuParamFault")}
+                         ("EcuFaultStatus", "EcuSensorFault", "EcuParamFault", "EcuVirtualSensors")}
 
     def close(self) -> None:
         for bus in (self.sensors, self.tester, self.ecu_bus):
@@ -106,7 +106,7 @@ class Bench:
                 values = codec.decode(bytes(message.data))
             frames[codec.name] = codec.as_dict(values)
         assert set(frames) == {"EcuFaultStatus", "EcuSensorFault", "EcuParamFault",
-                               "EcuHealth", "EcuRxErrors"}
+                               "EcuVirtualSensors", "EcuHealth", "EcuRxErrors"}
         return frames
 
     def good_tick(self, skip: tuple[str, ...] = ()) -> dict[str, dict]:
@@ -142,6 +142,20 @@ def test_nothing_received_times_out_every_input_and_holds(bench):
     assert status(frames[3])["SasSteeringTimeout"] == 0        # 30 ms: not yet
     assert all(status(frames[4])[f"{name}Timeout"] == 1 for name in REQUIRED_SIGNALS)
     assert frames[4]["EcuHealth"]["RxTimeouts"] == 5
+
+
+def test_virtual_sensors_carry_the_readings_and_are_not_available_without_inputs(bench):
+    bench.protectors["YrsYawRate"] = E2EProtector(bench.codec["YrsYawRate"])
+    for _ in range(3):
+        bench.send_good(skip=("YrsYawRate",))
+        bench.send("YrsYawRate", bench.protectors["YrsYawRate"].protect((0.125,)))
+        virtual = bench.tick()["EcuVirtualSensors"]
+    assert virtual["YawRateQualifier"] == virtual["SteerAngleQualifier"] == 0      # measured
+    assert virtual["YawRateCorrected"] == pytest.approx(0.125) and virtual["SteerAngleCorrected"] == 0.0
+    frames = [bench.tick() for _ in range(5)]                                      # nothing arrives
+    assert all(f["EcuVirtualSensors"]["YawRateQualifier"] == 2 for f in frames)   # not available
+    assert all(f["EcuVirtualSensors"]["SideslipEstValid"] == 0 for f in frames)
+    assert frames[-1]["EcuVirtualSensors"]["YawRateCorrected"] == 0.0
 
 
 def test_stale_message_times_out_after_the_configured_cycles_then_recovers(bench):

@@ -108,14 +108,14 @@ def test_socketcan_is_the_default_interface(capsys):
 def test_bus_load_past_100_percent_is_refused(capsys, channel):
     assert main(["-i", "virtual", "-c", channel, "--period", "0.001"]) == 2
     line = one_line_error(capsys)
-    assert "bus load 151.2 %" in line and "exceeds the limit 100 %" in line
+    assert "bus load 178.2 %" in line and "exceeds the limit 100 %" in line
 
 
 def test_bus_load_past_50_percent_warns_and_runs(capsys, channel):
     argv = ["-i", "virtual", "-c", channel, "-b", "500000", "--period", "0.002",
             "--duration", "0.01"]
     assert main(argv, clock=FakeClock()) == 0
-    assert "warning: bus load 83.7 % (3100 frames/s" in capsys.readouterr().err
+    assert "warning: bus load 97.2 % (3600 frames/s" in capsys.readouterr().err
 
 
 def test_runs_prints_its_configuration_and_sends_every_period(capsys, channel):
@@ -125,11 +125,11 @@ def test_runs_prints_its_configuration_and_sends_every_period(capsys, channel):
         frames = []
         while (message := tester.recv(timeout=0)) is not None:
             frames.append(message.arbitration_id)
-    assert frames == [0x200, 0x201, 0x202, 0x210, 0x211] * 5
+    assert frames == [0x200, 0x201, 0x202, 0x203, 0x210, 0x211] * 5
     err = capsys.readouterr().err
     assert f"dbc={DEFAULT_DBC_PATH}" in err and "period=0.01 s" in err
     assert f"bus interface=virtual (flag) channel={channel}" in err
-    assert "bus load 29.7 %" in err and "stopped: ticks=5 overruns=0" in err
+    assert "bus load 32.4 %" in err and "stopped: ticks=5 overruns=0" in err
     assert "timeouts=5" in err                     # no plant on the bus
 
 

@@ -28,6 +28,8 @@ CODEC_ORDER = {
     ),
     "EcuSensorFault": ("YrsFaultEst", "SasFaultEst"),
     "EcuParamFault": ("DeltaCafEst", "DeltaRsEst"),
+    "EcuVirtualSensors": ("YawRateQualifier", "SteerAngleQualifier", "YawRateCorrected", "SteerAngleCorrected",
+                          "SideslipEst", "SideslipEstValid"),
     "EcuHealth": ("LoopOverruns", "WorstExecTime", "RxErrorFrames", "RxTimeouts"),
     "EcuRxErrors": ("RxBadDlc", "RxBadCrc", "RxCounterErrors", "RxUnknownIds"),
     "PlantTruth": ("TruthYrsFault", "TruthSasFault", "TruthDeltaCaf", "TruthDeltaRs"),

@@ -22,7 +22,7 @@ DBC = DEFAULT_DBC_PATH
 
 NODES = {"SAS", "YRS", "INS", "SBW_ECU", "TESTER", "PLANT_SIM"}
 ECU_INPUTS = ("SasSteering", "SasTorque", "YrsYawRate", "InsSideslip", "InsSpeed")
-ECU_OUTPUTS_PROTECTED = ("EcuFaultStatus", "EcuSensorFault", "EcuParamFault")
+ECU_OUTPUTS_PROTECTED = ("EcuFaultStatus", "EcuSensorFault", "EcuParamFault", "EcuVirtualSensors")
 SAFETY_RELEVANT = ECU_INPUTS + ECU_OUTPUTS_PROTECTED
 
 #: Reference sensor noise, 1 sigma, in the signal's SI unit.
@@ -44,6 +44,9 @@ REQUIRED_RANGE = {
     "TruthSasFault": (-0.1, 0.1),
     "TruthDeltaCaf": (-5000.0, 5000.0),
     "TruthDeltaRs": (-600.0, 600.0),
+    "YawRateCorrected": (-2.0, 2.0),
+    "SteerAngleCorrected": (-0.6, 0.6),
+    "SideslipEst": (-0.3, 0.3),
 }
 
 UNITS = {
@@ -62,6 +65,9 @@ UNITS = {
     "TruthSasFault": "rad",
     "TruthDeltaCaf": "N/rad",
     "TruthDeltaRs": "N m s/rad",
+    "YawRateCorrected": "rad/s",
+    "SteerAngleCorrected": "rad",
+    "SideslipEst": "rad",
 }
 
 FAULT_STATES = {0: "ok", 1: "suspected", 2: "confirmed", 3: "not_isolable", 4: "not_estimable"}
@@ -134,12 +140,12 @@ def test_cantools_dump_is_sane():
     assert result.stderr == ""
     for name in SAFETY_RELEVANT + ("EcuHealth", "EcuRxErrors", "PlantTruth"):
         assert f"Name:           {name}" in result.stdout
-    assert result.stdout.count("Cycle time:     10 ms") == 11
+    assert result.stdout.count("Cycle time:     10 ms") == 12
     assert "Length:         8 bytes" in result.stdout
 
 
 def test_our_loader_accepts_the_contract(db):
-    assert len(db) == 11
+    assert len(db) == 12
 
 
 # ------------------------------------------------------------------------ frames and nodes
@@ -228,6 +234,7 @@ def test_golden_frames_freeze_layout_and_data_ids(db, cdb):
         "EcuFaultStatus": ((1, 2, 0, 0, 3) + (0,) * 15 + (5,), 4, "4414023000005000"),
         "EcuSensorFault": ((0.2, -0.03), 9, "3b09a00f48f40000"),
         "EcuParamFault": ((-4000, 150.0), 13, "200de0b14c1d0000"),
+        "EcuVirtualSensors": ((1, 2, -0.25, 0.1, 0.02, 1), 5, "65953cf6a00ff481"),
     }
     assert set(golden) == set(SAFETY_RELEVANT)
     for name, (values, counter, expected) in golden.items():
@@ -283,6 +290,20 @@ def test_fault_estimates_and_truth_share_scaling(cdb):
             other = truth[pairs[signal.name]]
             assert (signal.scale, signal.minimum, signal.maximum, signal.unit) == \
                 (other.scale, other.minimum, other.maximum, other.unit)
+
+
+def test_corrected_signals_share_the_scaling_of_the_readings(cdb):
+    """The virtual sensors replace the readings: same resolution, range and unit."""
+    virtual = {s.name: s for s in cdb.get_message_by_name("EcuVirtualSensors").signals}
+    readings = {s.name: s for name in ("YrsYawRate", "SasSteering") for s in cdb.get_message_by_name(name).signals}
+    for corrected, reading in (("YawRateCorrected", "YawRate"), ("SteerAngleCorrected", "SteerAngle")):
+        a, b = virtual[corrected], readings[reading]
+        assert (a.scale, a.minimum, a.maximum, a.unit, a.length) == (b.scale, b.minimum, b.maximum, b.unit, b.length)
+    sideslip = cdb.get_message_by_name("InsSideslip").get_signal_by_name("Sideslip")
+    assert (virtual["SideslipEst"].minimum, virtual["SideslipEst"].maximum) == (sideslip.minimum, sideslip.maximum)
+    assert virtual["SideslipEst"].scale <= NOISE["Sideslip"] / 10
+    for name in ("YawRateQualifier", "SteerAngleQualifier"):
+        assert virtual[name].choices == {0: "measured", 1: "corrected", 2: "not_available"}
 
 
 def test_worst_exec_time_has_microsecond_resolution(cdb):

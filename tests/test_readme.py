@@ -14,6 +14,6 @@ def test_signal_table_in_readme_is_generated_from_the_dbc():
 def test_signal_table_lists_every_message_with_its_cycle_time():
     table = signal_table()
     for name in ("SasSteering", "YrsYawRate", "InsSideslip", "SasTorque", "InsSpeed", "EcuFaultStatus",
-                 "EcuSensorFault", "EcuParamFault", "EcuHealth", "EcuRxErrors", "PlantTruth"):
+                 "EcuSensorFault", "EcuParamFault", "EcuVirtualSensors", "EcuHealth", "EcuRxErrors", "PlantTruth"):
         row = next(line for line in table.splitlines() if line.startswith(f"| {name} |"))
         assert "10 ms" in row

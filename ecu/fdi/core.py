@@ -34,6 +34,7 @@ from ecu.fdi.observer import SlidingModeObserver
 from ecu.fdi.parameters import EcuCalibration
 # speed_grid, SpeedTables and speed_tables moved to ecu.fdi.tables; still importable from here
 from ecu.fdi.tables import SpeedTables, check_tables, speed_grid, speed_tables  # noqa: F401
+from ecu.fdi.virtual import UNAVAILABLE, VirtualSensors, virtual_sensors
 
 
 class ObserverStatus(enum.IntEnum):
@@ -68,6 +69,7 @@ class EcuOutputs:
 
     ``states`` and ``magnitudes`` are keyed by :data:`~ecu.fdi.model.FAULT_NAMES`; magnitudes in SI
     (rad/s, rad, N/rad, N m s/rad), zero for a fault that is not confirmed (or not estimable).
+    ``virtual``: the readings with a confirmed sensor fault removed (:mod:`ecu.fdi.virtual`).
     """
 
     states: dict[str, FaultState]
@@ -76,6 +78,7 @@ class EcuOutputs:
     observer_status: ObserverStatus
     estimated_state: tuple[float, float, float, float]
     detected: bool
+    virtual: VirtualSensors = UNAVAILABLE
 
 
 @dataclasses.dataclass(frozen=True)
@@ -188,8 +191,11 @@ class EcuCore:
         self._z = z_next
         self._status = status
         last = self._last
+        estimate = tuple(z.tolist())
+        virtual = virtual_sensors(values, last.states, last.magnitudes, last.candidates, estimate[0],
+                                  status in (ObserverStatus.SLIDING, ObserverStatus.REACHING))
         return EcuOutputs(dict(last.states), dict(last.magnitudes), last.candidates, status,
-                          tuple(z.tolist()), last.detected)
+                          estimate, last.detected, virtual)
 
     def _coast(self, held: bool) -> EcuOutputs:
         """Inputs missing or invalid: predict through a short gap, hold (and restart later) beyond.
