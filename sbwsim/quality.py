@@ -50,6 +50,7 @@ from sbwbus.errors import ConfigError
 from sbwsim.cli import (OneLineParser, StderrProgress, check_period, name_list, period_list, period_value,
                         positive_int)
 from sbwsim.lockstep import Trace, run_lockstep
+from sbwsim.virtualsensors import format_virtual, summarize_virtual, virtual_sensor_metrics
 
 DEFAULT_SCENARIOS = ("paper-fig6", "paper-fig8", "paper-fig9-11", "yaw-rate-step", "steering-angle-step",
                      "yaw-rate-ramp", "damping-step", "ill-posed-caf-delta-bias", "no-fault-60s")
@@ -167,7 +168,8 @@ def run_one(source: str, period_s: float, seed: int) -> dict:
     trace = run_lockstep(source, period_s, seed=seed)
     noise = any(dataclasses.astuple(trace.scenario.noise))
     return {"scenario": trace.scenario.name, "source": source, "period_s": period_s, "seed": seed,
-            "noise": noise, "metrics": trace.metrics(), "confirmed_alone_s": confirmed_alone_s(trace)}
+            "noise": noise, "metrics": trace.metrics(), "confirmed_alone_s": confirmed_alone_s(trace),
+            "virtual_sensors": virtual_sensor_metrics(trace)}
 
 
 def quantile(values: list[float], q: float) -> float | None:
@@ -593,11 +595,15 @@ def main(argv: list[str] | None = None) -> int:
     rows = summarize(records)
     results = evaluate(TARGETS, rows)
     print(format_table(rows), "", *map(format_verdict, results), sep="\n")
+    virtual = summarize_virtual(records)
+    if virtual:
+        print("", "virtual sensors (EcuVirtualSensors) against the plant's truth, rms:", format_virtual(virtual),
+              sep="\n")
     print(f"\n{verdict_counts(results)}; {len(records)} runs in {wall:.1f} s with {args.jobs} jobs -> {json_path}")
     document = {"command": shlex.join(["sbw-quality", *argv]), "git_commit": git_commit(), "machine": _machine(),
                 "wall_time_s": round(wall, 3), "jobs": args.jobs, "seeds": list(range(1, seeds + 1)),
                 "periods_s": list(periods), "scenarios": sources, "summary": rows, "targets": results,
-                "runs": records}
+                "virtual_sensors": virtual, "runs": records}
     return 0 if _write_json(json_path, document) else 2
 
 

@@ -153,3 +153,16 @@ def test_frames_on_the_bus_carry_the_corrected_yaw_rate_of_the_plant(tmp_path):
     assert np.max(np.abs(value[outside] - trace.measured_state[outside, 1])) <= 0.5e-4 + 1e-9
     sideslip_valid = np.array([row["SideslipEstValid"] for row in rows]) == 1
     assert np.count_nonzero(sideslip_valid) >= 0.9 * len(rows)
+
+
+def test_summary_takes_median_and_p90_over_the_runs_and_prints_them():
+    from sbwsim.virtualsensors import STATISTICS, format_virtual, summarize_virtual
+    records = [{"scenario": "s", "period_s": 0.01, "virtual_sensors": [
+        {"target": "yaw_rate_sensor", "signal": "yaw_rate", "unit": "rad/s",
+         **dict.fromkeys(STATISTICS, float(value)), "not_available_fraction": None}]}
+        for value in (1, 2, 3, 4, 5)] + [{"scenario": "s", "period_s": 0.01}]   # a record without
+    (row,) = summarize_virtual(records)
+    assert row["injections"] == 5 and row["rmse_corrected_median"] == 3.0
+    assert row["rmse_corrected_p90"] == pytest.approx(4.6) and row["not_available_fraction_median"] is None
+    line = format_virtual([row]).splitlines()[1]
+    assert "3.00e+00" in line and "300.0" in line and line.rstrip().endswith("n/a")
