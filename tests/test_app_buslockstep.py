@@ -25,16 +25,16 @@ def test_bus_log_is_candump_format_that_cantools_decodes(tmp_path):
     trace = run_bus_lockstep(short("paper-fig8", 0.05), PERIOD, tmp_path)
     assert isinstance(trace, Trace) and trace.time_s.size == 5
     lines = (tmp_path / "bus.log").read_text().splitlines()
-    assert len(lines) == 5 * 11                     # 6 plant (with truth) + 5 ECU frames a tick
+    assert len(lines) == 5 * 12                     # 6 plant (with truth) + 6 ECU frames a tick
     assert lines[0].startswith("(0.000000) vcan0 100#")
     assert lines[-1].startswith("(0.040000) vcan0 211#")
-    wanted = [lines[i] for i in (0, 2, 3, 5, 6, 8, 10)]
+    wanted = [lines[i] for i in (0, 2, 3, 5, 6, 8, 9, 11)]
     result = subprocess.run([sys.executable, "-m", "cantools", "decode", "dbc/sbw.dbc"],
                             input="\n".join(wanted) + "\n", capture_output=True, text=True,
                             check=True, cwd=REPO)
     out = result.stdout
     for name in ("SasSteering(", "YrsYawRate(", "InsSideslip(", "PlantTruth(",
-                 "EcuFaultStatus(", "EcuParamFault(", "EcuRxErrors("):
+                 "EcuFaultStatus(", "EcuParamFault(", "EcuVirtualSensors(", "EcuRxErrors("):
         assert name in out, out
     assert "SideslipValid: valid" in out and "ObserverStatus:" in out
     assert "Wrong data size" not in out and "Unknown frame id" not in out

@@ -29,7 +29,9 @@ from sbwsim.buslockstep import run_bus_lockstep
 PERIOD = 0.01
 OFFSETS = (0.0, 1.7e9, 1712345678.987654)
 FORMATS = ("log", "asc", "blf", "trc")
-ECU_IDS = ("200", "201", "202", "210", "211")
+ECU_IDS = ("200", "201", "202", "203", "210", "211")
+#: Lines of the capture per tick: 6 plant frames (with truth) + 6 ECU frames.
+PER_TICK = 12
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +91,7 @@ def test_every_format_at_every_offset_gives_the_same_outputs(capture, reference,
     write_copy(capture[1], log, offset)
     result = replay(log, tmp_path / "out", codec, load_calibration())
     lines, metrics, first = reference
-    assert (result.ticks, result.frames_read) == (first.ticks, first.frames_read) == (460, 5060)
+    assert (result.ticks, result.frames_read) == (first.ticks, first.frames_read) == (460, 460 * PER_TICK)
     assert (result.out_of_order, result.restarts, result.truncated) == (0, (), 0)
     assert relative(result.ecu_log) == lines
     assert (tmp_path / "out" / "metrics.json").read_bytes() == metrics
@@ -115,9 +117,9 @@ def test_replayed_verdicts_confirm_the_injected_fault(capture, reference):
 
 def test_ticks_follow_the_exact_boundaries_of_a_jittered_log(capture, codec, tmp_path):
     """Frames 1 µs after a boundary go to the next tick, at or before it to this one."""
-    lines = capture[1].read_text().splitlines(keepends=True)[:550]           # 50 ticks
+    lines = capture[1].read_text().splitlines(keepends=True)[:50 * PER_TICK]   # 50 ticks
     t0 = 1_712_345_678_987_654
-    late = [with_stamp(line, t0 + stamp_us(line) + (1 if n % 11 == 3 else 0))
+    late = [with_stamp(line, t0 + stamp_us(line) + (1 if n % PER_TICK == 3 else 0))
             for n, line in enumerate(lines)]
     (tmp_path / "late.log").write_text("".join(late))
     result = replay(tmp_path / "late.log", tmp_path / "out", codec, load_calibration())
@@ -127,14 +129,15 @@ def test_ticks_follow_the_exact_boundaries_of_a_jittered_log(capture, codec, tmp
 
 
 def head(capture, ticks: int) -> list[str]:
-    """The lines of the capture's first ``ticks`` ticks (11 frames each)."""
-    return capture[1].read_text().splitlines(keepends=True)[:11 * ticks]
+    """The lines of the capture's first ``ticks`` ticks (:data:`PER_TICK` frames each)."""
+    return capture[1].read_text().splitlines(keepends=True)[:PER_TICK * ticks]
 
 
 def test_a_gap_restarts_the_ecu_as_if_the_rest_were_replayed_alone(capture, codec, tmp_path,
                                                                    capsys):
     lines = head(capture, 60)
-    first, rest = lines[:330], [with_stamp(line, stamp_us(line) + 10 ** 18) for line in lines[330:]]
+    cut = 30 * PER_TICK
+    first, rest = lines[:cut], [with_stamp(line, stamp_us(line) + 10 ** 18) for line in lines[cut:]]
     parts = {"a": first, "b": rest, "gap": first + rest}
     for name, text in parts.items():
         (tmp_path / f"{name}.log").write_text("".join(text))
@@ -142,9 +145,9 @@ def test_a_gap_restarts_the_ecu_as_if_the_rest_were_replayed_alone(capture, code
              for name in ("a", "b")]
     assert main(["replay", str(tmp_path / "gap.log"), "--out", str(tmp_path / "gap")]) == 0
     err = capsys.readouterr().err
-    assert "line 331: no frame for 1e+12 s (> 60 s): not ticked through, the ECU restarts at " \
+    assert f"line {cut + 1}: no frame for 1e+12 s (> 60 s): not ticked through, the ECU restarts at " \
            "(1000000000000.300000)" in err
-    assert "60 ticks, 660 frames read from (0.000000); 1 restarts at gaps > 60 s" in err
+    assert f"60 ticks, {60 * PER_TICK} frames read from (0.000000); 1 restarts at gaps > 60 s" in err
     joined = (tmp_path / "gap" / "ecu.log").read_text()
     assert joined == alone[0].ecu_log.read_text() + alone[1].ecu_log.read_text()
     assert alone[0].ticks + alone[1].ticks == 60
@@ -154,14 +157,15 @@ def test_a_gap_restarts_the_ecu_as_if_the_rest_were_replayed_alone(capture, code
 def test_a_gap_up_to_the_bound_is_ticked_through(capture, codec, tmp_path, extra_us, restarts):
     lines = head(capture, 60)
     shift = 490_000 + extra_us           # 0.29 s -> 0.79 s: a gap of exactly 0.5 s (+ 1 µs)
-    gapped = lines[:330] + [with_stamp(line, stamp_us(line) + shift) for line in lines[330:]]
+    cut = 30 * PER_TICK
+    gapped = lines[:cut] + [with_stamp(line, stamp_us(line) + shift) for line in lines[cut:]]
     (tmp_path / "gap.log").write_text("".join(gapped))
     result = replay(tmp_path / "gap.log", tmp_path / "out", codec, load_calibration(),
                     max_gap_s=0.5)
     assert len(result.restarts) == restarts
     assert result.ticks == (109 if not restarts else 60)
     if restarts:
-        assert result.restarts == (Restart("line 331", 0.500001, "(0.790001)"),)
+        assert result.restarts == (Restart(f"line {cut + 1}", 0.500001, "(0.790001)"),)
 
 
 def test_the_default_gap_bound_is_a_minute():
@@ -173,8 +177,8 @@ def test_a_frame_back_within_the_tolerance_is_fed_to_the_pending_tick(capture, c
     lines = head(capture, 50)
     moved = list(lines)
     for k in range(40, 45):
-        assert " 110#" in moved[k * 11 + 2]
-        moved[k * 11 + 2] = with_stamp(moved[k * 11 + 2], k * 10_000 - 300_000)
+        assert " 110#" in moved[k * PER_TICK + 2]
+        moved[k * PER_TICK + 2] = with_stamp(moved[k * PER_TICK + 2], k * 10_000 - 300_000)
     for name, text in (("in-order", lines), ("moved", moved)):
         (tmp_path / f"{name}.log").write_text("".join(text))
     results = [replay(tmp_path / f"{name}.log", tmp_path / name, codec, load_calibration())
@@ -194,7 +198,7 @@ def test_a_frame_further_back_than_the_tolerance_exits_2(capture, tmp_path, caps
     err = capsys.readouterr().err.strip()
     if status:
         assert err.splitlines()[-1] == (
-            f"sbw-ecu: error: {log}: line 221: timestamp (-0.810001) is 1.000001 s before an "
+            f"sbw-ecu: error: {log}: line {20 * PER_TICK + 1}: timestamp (-0.810001) is 1.000001 s before an "
             f"earlier "
             f"frame's (more than 1 s)")
     else:

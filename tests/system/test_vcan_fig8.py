@@ -65,9 +65,10 @@ FAULT = SCENARIO.faults[0]
 PERIOD_S = 0.01                       # the ECU's and the plant's default: the DBC cycle time
 ECU_ARGV = ["sbw-ecu", "--channel", "vcan0"]
 PLANT_ARGV = ["sbw-plant", "--channel", "vcan0", "--scenario", "paper-fig8", "--truth"]
-ECU_MESSAGES = ("EcuFaultStatus", "EcuSensorFault", "EcuParamFault", "EcuHealth", "EcuRxErrors")
+ECU_MESSAGES = ("EcuFaultStatus", "EcuSensorFault", "EcuParamFault", "EcuVirtualSensors", "EcuHealth",
+                "EcuRxErrors")
 PLANT_MESSAGES = INPUTS + ("PlantTruth",)
-E2E_OUTPUTS = ("EcuFaultStatus", "EcuSensorFault", "EcuParamFault")
+E2E_OUTPUTS = ("EcuFaultStatus", "EcuSensorFault", "EcuParamFault", "EcuVirtualSensors")
 TIMEOUT_CYCLES = 3.0                  # the ECU's default (its stderr says "timeout=3.0 cycles")
 CYCLE_TOLERANCE = 0.5                 # median interval within +-50 % (TCG jitter, see module doc)
 #: Above this share of skipped slots a program is not running its period (module doc).

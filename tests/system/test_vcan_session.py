@@ -58,8 +58,8 @@ CANRC_DURATION_S = 3.0
 CANRC_ARGV = ["sbw-ecu", "--duration", f"{CANRC_DURATION_S:g}"]
 PLANT_ARGV = ["sbw-plant", "--channel", "vcan0", "--scenario", "no-fault-60s",
               "--duration", "900"]
-ECU_IDS = {message(name).frame_id for name in ("EcuFaultStatus", "EcuSensorFault",
-                                                "EcuParamFault", "EcuHealth", "EcuRxErrors")}
+ECU_IDS = {message(name).frame_id for name in ("EcuFaultStatus", "EcuSensorFault", "EcuParamFault",
+                                                "EcuVirtualSensors", "EcuHealth", "EcuRxErrors")}
 #: Random IDs, lengths and data as fast as possible; 20000 frames take ~1-2 s in the guest.
 RANDOM_FLOOD = ["cangen", "vcan0", "-g", "0", "-I", "r", "-L", "r", "-D", "r", "-n", "20000"]
 #: Random data on the yaw-rate ID; killed once the ECU flags it (-n: hard bound ~20 s).
