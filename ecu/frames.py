@@ -28,7 +28,6 @@ from ecu.inputs import InputReceiver
 from ecu.fdi.model import FAULT_NAMES
 from sbwbus.codec import Codec, MessageCodec
 from sbwbus.e2e import E2EProtector
-from sbwbus.errors import ConfigError
 
 #: Per fault: (state signal, magnitude signal, magnitude message, bit of NotIsolableMask).
 FAULT_SIGNALS: Mapping[str, tuple[str, str, str, int]] = MappingProxyType({
@@ -49,6 +48,15 @@ VIRTUAL_SIGNALS: Mapping[str, str] = MappingProxyType({
 })
 FLAG_SUFFIXES = ("Timeout", "CrcError", "CounterError")
 OUTPUT_MESSAGES = (STATUS, "EcuSensorFault", "EcuParamFault", VIRTUAL, HEALTH, RX_ERRORS)
+#: ``{message: signals}`` the encoder needs in the DBC (for ``Codec.require``), DBC order.
+OUTPUT_REQUIREMENTS: Mapping[str, tuple[str, ...]] = MappingProxyType({
+    STATUS: (*(state for state, *_ in FAULT_SIGNALS.values()), "ObserverStatus", "NotIsolableMask"),
+    "EcuSensorFault": ("YrsFaultEst", "SasFaultEst"),
+    "EcuParamFault": ("DeltaCafEst", "DeltaRsEst"),
+    VIRTUAL: tuple(VIRTUAL_SIGNALS),
+    HEALTH: ("LoopOverruns", "WorstExecTime", "RxErrorFrames", "RxTimeouts"),
+    RX_ERRORS: ("RxBadDlc", "RxBadCrc", "RxCounterErrors", "RxUnknownIds"),
+})
 
 
 class OutputEncoder:
@@ -68,9 +76,7 @@ class OutputEncoder:
     """
 
     def __init__(self, codec: Codec, receiver: InputReceiver) -> None:
-        for name in OUTPUT_MESSAGES:
-            if name not in codec:
-                raise ConfigError(f"required message '{name}' is missing", codec.source)
+        codec.require(OUTPUT_REQUIREMENTS)
         self.codec = codec
         self.receiver = receiver
         self.nan_frames = 0
@@ -78,27 +84,12 @@ class OutputEncoder:
         self._protectors = {name: E2EProtector(message)
                             for name, message in self._messages.items() if message.protected}
         status = self._messages[STATUS]
-        self._checked(status, [signal for signal, *_ in FAULT_SIGNALS.values()]
-                      + ["ObserverStatus", "NotIsolableMask"])
         self._flag_names = {name: tuple(f"{name}{suffix}" for suffix in FLAG_SUFFIXES)
                             for name in receiver.messages
                             if all(f"{name}{s}" in status.names for s in FLAG_SUFFIXES)}
         self._magnitude_index = {}
         for fault, (_, signal, message, _) in FAULT_SIGNALS.items():
-            self._checked(self._messages[message], [signal])
             self._magnitude_index[fault] = (message, self._messages[message].index(signal))
-        self._checked(self._messages[VIRTUAL], list(VIRTUAL_SIGNALS))
-        self._checked(self._messages[HEALTH],
-                      ["LoopOverruns", "WorstExecTime", "RxErrorFrames", "RxTimeouts"])
-        self._checked(self._messages[RX_ERRORS],
-                      ["RxBadDlc", "RxBadCrc", "RxCounterErrors", "RxUnknownIds"])
-
-    def _checked(self, message: MessageCodec, signals: list[str]) -> list[str]:
-        missing = [name for name in signals if name not in message.names]
-        if missing:
-            raise ConfigError(f"message '{message.name}': required signal '{missing[0]}' is "
-                              f"missing", self.codec.source)
-        return signals
 
     def encode(self, outputs: EcuOutputs, overruns: int, worst_exec_s: float
                ) -> list[tuple[int, bytes]]:

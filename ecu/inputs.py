@@ -217,13 +217,7 @@ class InputReceiver:
     """
 
     def __init__(self, codec: Codec, config: RxConfig = RxConfig(), node: str = ECU_NODE) -> None:
-        for name, signals in REQUIRED_SIGNALS.items():
-            if name not in codec:
-                raise ConfigError(f"required message '{name}' is missing", codec.source)
-            missing = sorted(set(signals) - set(codec[name].names))
-            if missing:
-                raise ConfigError(f"message '{name}': required signal '{missing[0]}' is "
-                                  f"missing", codec.source)
+        codec.require(REQUIRED_SIGNALS)
         self.codec = codec
         self.config = config
         self.counters = RxCounters()

@@ -40,6 +40,7 @@ from cantools.database.can import Database, Message, Signal
 from sbwbus.crc import CRC8_J1850_TABLE, CRC8_J1850_XOROUT
 from sbwbus.dbc import FRAME_LENGTH, E2ELayout, e2e_layout, load_dbc, raw_range
 from sbwbus.e2e import COUNTER_MAX, e2e_crc_start
+from sbwbus.errors import ConfigError
 
 Values = tuple[float | int, ...]
 
@@ -253,6 +254,26 @@ class Codec:
     def __contains__(self, name: object) -> bool:
         return name in self._by_name
 
+    def require(self, required: Mapping[str, Iterable[str]]) -> None:
+        """Check that the DBC has every message and data signal of ``{message: signals}``.
+
+        The one check of what a DBC must hold for a user (the ECU's inputs and outputs, the
+        plant's frames): :func:`load_database` ``require=`` and the apps call it.
+
+        Raises
+        ------
+        ConfigError
+            The first missing message or signal, naming the DBC file.
+        """
+        for name, signals in required.items():
+            codec = self._by_name.get(name)
+            if codec is None:
+                raise ConfigError(f"required message '{name}' is missing", self.source)
+            for signal in signals:
+                if signal not in codec.names:
+                    raise ConfigError(f"message '{name}' (0x{codec.frame_id:03X}): required signal "
+                                      f"'{signal}' is missing", self.source)
+
     def __iter__(self) -> Iterator[MessageCodec]:
         return iter(self.messages)
 
@@ -292,7 +313,9 @@ def load_database(
         Missing file, parse error, a broken contract rule (DLC, E2E, cycle time, range …) or a
         required message/signal missing; one line naming the file and what is wrong.
     """
-    return Codec(load_dbc(path, require), os.fspath(path))
+    codec = Codec(load_dbc(path), os.fspath(path))
+    codec.require(require or {})
+    return codec
 
 
 def _start_bit(signal: Signal) -> int:

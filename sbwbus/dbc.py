@@ -11,14 +11,12 @@ names the file, the message or signal, the rule and the value:
 - E2E: a message with an ``E2EDataId`` attribute has exactly one 8-bit, byte-aligned, unsigned
   ``Crc`` signal and one 4-bit unsigned ``Counter`` signal (signal attribute ``E2ESignal``),
   and vice versa; data IDs are unique;
-- optionally, messages and signals the caller requires are present.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,18 +66,13 @@ class E2ELayout:
     counter_start: int
 
 
-def load_dbc(
-    path: str | os.PathLike[str],
-    require: Mapping[str, Iterable[str]] | None = None,
-) -> Database:
+def load_dbc(path: str | os.PathLike[str]) -> Database:
     """Load ``path`` with cantools (strict) and check the contract rules.
 
     Parameters
     ----------
     path:
-        The DBC file.
-    require:
-        Optional ``{message name: signal names}`` that must be present.
+        The DBC file.  What a caller needs of it: :meth:`sbwbus.codec.Codec.require`.
 
     Returns
     -------
@@ -102,15 +95,11 @@ def load_dbc(
         raise ConfigError(f"cannot load DBC: {_one_line(str(error))}", source) from error
     if not isinstance(database, Database):
         raise ConfigError("not a CAN database", source)
-    check_database(database, source, require)
+    check_database(database, source)
     return database
 
 
-def check_database(
-    database: Database,
-    source: str,
-    require: Mapping[str, Iterable[str]] | None = None,
-) -> None:
+def check_database(database: Database, source: str) -> None:
     """Check the contract rules on a loaded database (see the module docstring).
 
     Parameters
@@ -119,8 +108,6 @@ def check_database(
         A cantools CAN database.
     source:
         The file it came from, for error messages.
-    require:
-        Optional ``{message name: signal names}`` that must be present.
 
     Raises
     ------
@@ -140,17 +127,6 @@ def check_database(
                     f"{_label(message)}: {E2E_DATA_ID_ATTRIBUTE} {layout.data_id} "
                     f"is already used by message '{other}'",
                     source,
-                )
-    for message_name, signal_names in (require or {}).items():
-        try:
-            message = database.get_message_by_name(message_name)
-        except KeyError:
-            raise ConfigError(f"required message '{message_name}' is missing", source) from None
-        present = {signal.name for signal in message.signals}
-        for signal_name in signal_names:
-            if signal_name not in present:
-                raise ConfigError(
-                    f"{_label(message)}: required signal '{signal_name}' is missing", source
                 )
 
 
