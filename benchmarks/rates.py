@@ -65,7 +65,8 @@ from ecu.fdi.bank import hypotheses
 from ecu.fdi.core import CoreTuning
 from ecu.fdi.decision import Thresholds
 from plant.scenario import load_scenario, scenario_with, sign_patterns
-from sbwsim.cli import OneLineParser, positive_int
+from sbwbus.shell import positive_int
+from sbwsim.cli import OneLineParser
 from sbwsim.lockstep import run_lockstep
 
 PERIOD_S = 0.01

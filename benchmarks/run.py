@@ -31,7 +31,8 @@ from benchmarks.report import ROOT, console, machine_info, read_json, write_json
 from benchmarks.speed import run_speed
 from benchmarks.sweep import MULTIPLIERS, summarize_sweep
 from benchmarks.tables import summarize_detection
-from sbwsim.cli import OneLineParser, StderrProgress, positive_int
+from sbwbus.shell import positive_int
+from sbwsim.cli import OneLineParser, StderrProgress
 from sbwsim.quality import DEFAULT_SCENARIOS
 
 QUICK_SCENARIOS = ("yaw-rate-step", "paper-fig8", "paper-fig9-11", "no-fault-60s")

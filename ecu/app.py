@@ -28,7 +28,7 @@ import can
 from ecu.fdi.core import EcuCore, EcuInputs, EcuOutputs
 from ecu.frames import OutputEncoder
 from ecu.inputs import InputReceiver, RxConfig
-from sbwbus.bus import send_nonblocking
+from sbwbus.bus import FrameSender
 from sbwbus.codec import Codec
 from sbwbus.errors import ConfigError
 from sbwbus.runner import LoopStats
@@ -47,7 +47,7 @@ class EcuAppConfig:
                               f">= 1", "EcuAppConfig")
 
 
-class EcuApp:
+class EcuApp(FrameSender):
     """One ECU on one bus.
 
     Parameters
@@ -124,8 +124,3 @@ class EcuApp:
                      is_error=msg.is_error_frame, is_fd=msg.is_fd)
         self.drain_limit_hits += 1
         return limit
-
-    def _send(self, frame_id: int, data: bytes, t: float) -> None:
-        """Send one frame without blocking; a refused frame is counted, not raised."""
-        if not send_nonblocking(self.bus, frame_id, data, t):
-            self.tx_errors += 1

@@ -34,19 +34,16 @@ from collections.abc import Sequence
 from ecu.app import EcuApp, EcuAppConfig
 from ecu.calibration import EcuCalibration, check_period, load_calibration
 from ecu.fdi.core import EcuCore
-from ecu.frames import OUTPUT_MESSAGES
+from ecu.frames import OUTPUT_REQUIREMENTS
 from ecu.inputs import ECU_NODE, REQUIRED_SIGNALS, RxConfig
 from ecu.replay import check_log, replay
 from ecu.tablecache import default_cache_dir, load_or_build
-from sbwbus.bus import (OneLineArgumentParser, add_bus_arguments, bus_config_from_namespace,
-                        describe_bus_config, exit_status, open_bus, positive_seconds,
-                        resolve_bus_config)
-from sbwbus.busload import bus_load, check_bus_load, frame_rates
+from sbwbus.bus import add_bus_arguments
 from sbwbus.clock import Clock, MonotonicClock
 from sbwbus.codec import Codec, load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH
-from sbwbus.errors import ConfigError
-from sbwbus.runner import LoopStats, PeriodicRunner, stop_on_signals
+from sbwbus.node import plan_bus, run_node
+from sbwbus.shell import OneLineArgumentParser, exit_status, parse_args, positive_seconds, say
 
 PROG = "sbw-ecu"
 
@@ -54,9 +51,43 @@ PROG = "sbw-ecu"
 def main(argv: Sequence[str] | None = None, *, clock: Clock | None = None) -> int:
     """Run ``sbw-ecu``; return the exit status.  ``clock`` is for tests (default real time)."""
     args = list(sys.argv[1:] if argv is None else argv)
-    if args and args[0] == "replay":
-        return exit_status(lambda: _replay(args[1:]), PROG)
-    return exit_status(lambda: _run(args, clock or MonotonicClock()), PROG)
+    return exit_status(lambda: _main(args, clock or MonotonicClock()), PROG)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``sbw-ecu`` (bus flags) and of its sub-command ``replay``."""
+    parser = OneLineArgumentParser(prog=PROG, description="Virtual SbW FDI ECU on a CAN bus "
+                                   "(sliding mode observer).  'sbw-ecu replay LOG' replays a log.")
+    add_bus_arguments(parser)
+    _common_arguments(parser)
+    parser.add_argument("--duration", type=positive_seconds, metavar="S",
+                        help="stop after S seconds (default: run until SIGINT/SIGTERM)")
+    cache = parser.add_mutually_exclusive_group()
+    cache.add_argument("--table-cache", metavar="DIR",
+                       help="directory of the speed-table cache (default: $XDG_CACHE_HOME/sbw-fdi or "
+                            "~/.cache/sbw-fdi)")
+    cache.add_argument("--no-table-cache", action="store_true",
+                       help="build the speed tables without reading or writing a cache")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND")
+    replay_parser = commands.add_parser(
+        "replay", prog=f"{PROG} replay", help="replay a CAN log through the ECU",
+        description="Replay a CAN log through the ECU as fast as possible; writes DIR/ecu.log "
+                    "and, with truth frames, DIR/metrics.json.")
+    replay_parser.add_argument("log", metavar="LOG", help="any log python-can reads (.log .asc "
+                               ".blf .trc ...)")
+    replay_parser.add_argument("--out", metavar="DIR", default="out/replay",
+                               help="output directory (default: %(default)s)")
+    _common_arguments(replay_parser)
+    return parser
+
+
+def _main(args: list[str], clock: Clock) -> int:
+    namespace = parse_args(build_parser(), args)
+    if isinstance(namespace, int):
+        return namespace
+    if namespace.command == "replay":
+        return _replay(namespace)
+    return _run(namespace, clock)
 
 
 def _common_arguments(parser: argparse.ArgumentParser) -> None:
@@ -71,19 +102,8 @@ def _common_arguments(parser: argparse.ArgumentParser) -> None:
                         help="input message timeout in DBC cycle times (default: %(default)s)")
 
 
-def _parse(parser: argparse.ArgumentParser, args: list[str]) -> argparse.Namespace | int:
-    try:
-        return parser.parse_args(args)
-    except SystemExit as done:             # --help
-        return int(done.code or 0)
-
-
 def _setup(namespace: argparse.Namespace) -> tuple[Codec, EcuCalibration, EcuAppConfig]:
-    require = {name: tuple(signals) for name, signals in REQUIRED_SIGNALS.items()}
-    codec = load_database(namespace.dbc, require=require)
-    for name in OUTPUT_MESSAGES:
-        if name not in codec:
-            raise ConfigError(f"required message '{name}' is missing", namespace.dbc)
+    codec = load_database(namespace.dbc, require={**REQUIRED_SIGNALS, **OUTPUT_REQUIREMENTS})
     calibration = load_calibration(namespace.calibration)
     if namespace.period is not None:
         calibration = calibration.with_period(check_period(namespace.period, "<flag --period>"))
@@ -91,89 +111,50 @@ def _setup(namespace: argparse.Namespace) -> tuple[Codec, EcuCalibration, EcuApp
     return codec, calibration, app_config
 
 
-def _run(args: list[str], clock: Clock) -> int:
-    parser = OneLineArgumentParser(prog=PROG, description="Virtual SbW FDI ECU on a CAN bus "
-                                   "(sliding mode observer).  'sbw-ecu replay LOG' replays a log.")
-    add_bus_arguments(parser)
-    _common_arguments(parser)
-    parser.add_argument("--duration", type=positive_seconds, metavar="S",
-                        help="stop after S seconds (default: run until SIGINT/SIGTERM)")
-    cache = parser.add_mutually_exclusive_group()
-    cache.add_argument("--table-cache", metavar="DIR",
-                       help="directory of the speed-table cache (default: $XDG_CACHE_HOME/sbw-fdi or "
-                            "~/.cache/sbw-fdi)")
-    cache.add_argument("--no-table-cache", action="store_true",
-                       help="build the speed tables without reading or writing a cache")
-    namespace = _parse(parser, args)
-    if isinstance(namespace, int):
-        return namespace
+def _run(namespace: argparse.Namespace, clock: Clock) -> int:
     codec, calibration, app_config = _setup(namespace)
     period = calibration.observer.period_s
-    bus_config, origin = resolve_bus_config(bus_config_from_namespace(namespace))
-    load = bus_load(codec, frame_rates(codec, ECU_NODE, period), bus_config.get("bitrate"))
-    warning = check_bus_load(load)
+    plan = plan_bus(namespace, codec, ECU_NODE, period)
     cache_dir = None if namespace.no_table_cache else (namespace.table_cache or default_cache_dir())
     tables = load_or_build(calibration, cache_dir)
     # numba compiles the FDI kernels on first use after an install (seconds), then loads them
-    notice = threading.Timer(1.0, _say, ("compiling the FDI kernels (first run after install; cached for "
-                                          "later runs) ...",))
+    notice = threading.Timer(1.0, say, (PROG, "compiling the FDI kernels (first run after install; "
+                                              "cached for later runs) ..."))
     notice.start()
     try:
         core = EcuCore(calibration, tables=tables.tables)
     finally:
         notice.cancel()
-    _say(f"dbc={codec.source} calibration={calibration.source} period={period} s "
-         f"timeout={app_config.rx.timeout_cycles} cycles")
-    _say(tables.describe())
+    say(PROG, f"dbc={codec.source} calibration={calibration.source} period={period} s "
+              f"timeout={app_config.rx.timeout_cycles} cycles")
+    say(PROG, tables.describe())
     for problem in tables.problems:
-        _say(f"warning: {problem}")
-    _say(f"bus {describe_bus_config(bus_config, origin)}")
-    _say(load.describe())
-    if warning:
-        _say(warning)
+        say(PROG, f"warning: {problem}")
     max_slots = None if namespace.duration is None else round(namespace.duration / period)
-    stats = LoopStats()
-    stop = threading.Event()
-    with stop_on_signals(stop), open_bus(bus_config) as bus:
-        _say(f"running on {bus.channel_info}; stop with Ctrl-C")
-        app = EcuApp(bus, codec, core, app_config, stats)
-        PeriodicRunner(period, app.tick, clock, stop, stats, max_slots).run()
-    counters = app.receiver.counters
-    _say(f"stopped: {stats.summary()} rx: frames={counters.frames} "
-         f"error_frames={counters.error_frames} timeouts={counters.timeouts} "
-         f"bad_dlc={counters.bad_dlc} bad_crc={counters.bad_crc} "
-         f"counter_errors={counters.counter_errors} unknown_ids={counters.unknown_ids} "
-         f"invalid_values={counters.invalid_values} tx_errors={app.tx_errors} "
-         f"rx_errors={app.rx_errors}")
+    run_node(PROG, plan, period, clock, lambda bus, stats: EcuApp(bus, codec, core, app_config, stats),
+             max_slots, _counters)
     return 0
 
 
-def _replay(args: list[str]) -> int:
-    parser = OneLineArgumentParser(prog=f"{PROG} replay",
-                                   description="Replay a CAN log through the ECU as fast as "
-                                   "possible; writes DIR/ecu.log and, with truth frames, "
-                                   "DIR/metrics.json.")
-    parser.add_argument("log", metavar="LOG", help="any log python-can reads (.log .asc .blf "
-                        ".trc ...)")
-    parser.add_argument("--out", metavar="DIR", default="out/replay",
-                        help="output directory (default: %(default)s)")
-    _common_arguments(parser)
-    namespace = _parse(parser, args)
-    if isinstance(namespace, int):
-        return namespace
+def _counters(app: EcuApp) -> str:
+    counters = app.receiver.counters
+    return (f"rx: frames={counters.frames} error_frames={counters.error_frames} "
+            f"timeouts={counters.timeouts} bad_dlc={counters.bad_dlc} bad_crc={counters.bad_crc} "
+            f"counter_errors={counters.counter_errors} unknown_ids={counters.unknown_ids} "
+            f"invalid_values={counters.invalid_values} tx_errors={app.tx_errors} "
+            f"rx_errors={app.rx_errors}")
+
+
+def _replay(namespace: argparse.Namespace) -> int:
     check_log(namespace.log)
     codec, calibration, app_config = _setup(namespace)
-    _say(f"replay {namespace.log} -> {namespace.out} dbc={codec.source} "
-         f"calibration={calibration.source} period={calibration.observer.period_s} s")
+    say(PROG, f"replay {namespace.log} -> {namespace.out} dbc={codec.source} "
+              f"calibration={calibration.source} period={calibration.observer.period_s} s")
     result = replay(namespace.log, namespace.out, codec, calibration, app_config=app_config)
     for notice in result.notices():
-        _say(notice)
-    _say(result.summary())
+        say(PROG, notice)
+    say(PROG, result.summary())
     return 0
-
-
-def _say(text: str) -> None:
-    print(f"{PROG}: {' '.join(text.split())}", file=sys.stderr)
 
 
 if __name__ == "__main__":

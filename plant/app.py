@@ -23,7 +23,7 @@ from types import MappingProxyType
 import can
 
 from plant.simulator import PlantSample, PlantSimulator
-from sbwbus.bus import send_nonblocking
+from sbwbus.bus import FrameSender
 from sbwbus.codec import Codec, MessageCodec
 from sbwbus.e2e import E2EProtector
 from sbwbus.errors import ConfigError
@@ -87,7 +87,7 @@ class _Frame:
         return self.codec.encode(values)
 
 
-class PlantApp:
+class PlantApp(FrameSender):
     """The vehicle on one bus.
 
     Parameters
@@ -109,9 +109,7 @@ class PlantApp:
 
     def __init__(self, bus: can.BusABC, codec: Codec, simulator: PlantSimulator,
                  truth: bool = False) -> None:
-        for name in plant_requirements(truth):
-            if name not in codec:
-                raise ConfigError(f"required message '{name}' is missing", codec.source)
+        codec.require(plant_requirements(truth))
         wanted = dict(SENSOR_SIGNALS) | (dict(TRUTH_SIGNALS) if truth else {})
         self.bus = bus
         self.simulator = simulator
@@ -132,8 +130,3 @@ class PlantApp:
             self._send(frame.codec.frame_id, data, t)
         self.last_sample = sample
         return sample
-
-    def _send(self, frame_id: int, data: bytes, t: float) -> None:
-        """Send one frame without blocking; a refused frame is counted, not raised."""
-        if not send_nonblocking(self.bus, frame_id, data, t):
-            self.tx_errors += 1

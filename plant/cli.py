@@ -16,23 +16,19 @@ from sbwbus.blas import limit_threads
 
 limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
 
-import argparse
 import dataclasses
 import sys
-import threading
 from collections.abc import Sequence
 
 from plant.app import PLANT_NODES, PlantApp, plant_requirements
 from plant.scenario import load_scenario
 from plant.simulator import PlantSimulator
-from sbwbus.bus import (OneLineArgumentParser, add_bus_arguments, bus_config_from_namespace,
-                        describe_bus_config, exit_status, open_bus, positive_seconds,
-                        resolve_bus_config)
-from sbwbus.busload import bus_load, check_bus_load, frame_rates
+from sbwbus.bus import add_bus_arguments
 from sbwbus.clock import Clock, MonotonicClock
 from sbwbus.codec import load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH
-from sbwbus.runner import LoopStats, PeriodicRunner, stop_on_signals
+from sbwbus.node import plan_bus, run_node
+from sbwbus.shell import OneLineArgumentParser, exit_status, parse_args, positive_seconds, say, seed_value
 
 PROG = "sbw-plant"
 
@@ -43,17 +39,8 @@ def main(argv: Sequence[str] | None = None, *, clock: Clock | None = None) -> in
     return exit_status(lambda: _run(args, clock or MonotonicClock()), PROG)
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
-    return value
-
-
-def _run(args: list[str], clock: Clock) -> int:
+def build_parser() -> OneLineArgumentParser:
+    """The parser of ``sbw-plant``."""
     parser = OneLineArgumentParser(prog=PROG, description="SbW vehicle plant on a CAN bus.")
     add_bus_arguments(parser)
     parser.add_argument("--scenario", required=True, metavar="NAME|FILE",
@@ -66,11 +53,14 @@ def _run(args: list[str], clock: Clock) -> int:
                         help="the bus contract (default: %(default)s)")
     parser.add_argument("--duration", type=positive_seconds, metavar="S",
                         help="stop after S seconds (default: the scenario's duration)")
-    parser.add_argument("--seed", type=_seed, metavar="N", help="override the scenario's seed")
-    try:
-        namespace = parser.parse_args(args)
-    except SystemExit as done:             # --help
-        return int(done.code or 0)
+    parser.add_argument("--seed", type=seed_value, metavar="N", help="override the scenario's seed")
+    return parser
+
+
+def _run(args: list[str], clock: Clock) -> int:
+    namespace = parse_args(build_parser(), args)
+    if isinstance(namespace, int):
+        return namespace
     codec = load_database(namespace.dbc, require=plant_requirements(namespace.truth))
     scenario = load_scenario(namespace.scenario)
     if namespace.seed is not None:
@@ -78,28 +68,14 @@ def _run(args: list[str], clock: Clock) -> int:
     period = namespace.period or min(codec[name].period for name in plant_requirements(False))
     duration = namespace.duration or scenario.duration_s
     simulator = PlantSimulator(scenario)
-    bus_config, origin = resolve_bus_config(bus_config_from_namespace(namespace))
-    load = bus_load(codec, frame_rates(codec, PLANT_NODES, period), bus_config.get("bitrate"))
-    warning = check_bus_load(load)
-    _say(f"scenario={scenario.name} ({scenario.source}) duration={duration} s period={period} s "
-         f"truth={'on' if namespace.truth else 'off'} dbc={codec.source}")
-    _say(f"bus {describe_bus_config(bus_config, origin)}")
-    _say(load.describe())
-    if warning:
-        _say(warning)
-    stats = LoopStats()
-    stop = threading.Event()
-    with stop_on_signals(stop), open_bus(bus_config) as bus:
-        _say(f"running on {bus.channel_info}; stop with Ctrl-C")
-        app = PlantApp(bus, codec, simulator, truth=namespace.truth)
-        PeriodicRunner(period, app.tick, clock, stop, stats,
-                       max_slots=round(duration / period) + 1).run()
-    _say(f"stopped: {stats.summary()} nan_frames={app.nan_frames} tx_errors={app.tx_errors}")
+    plan = plan_bus(namespace, codec, PLANT_NODES, period)
+    say(PROG, f"scenario={scenario.name} ({scenario.source}) duration={duration} s period={period} s "
+              f"truth={'on' if namespace.truth else 'off'} dbc={codec.source}")
+    run_node(PROG, plan, period, clock,
+             lambda bus, _stats: PlantApp(bus, codec, simulator, truth=namespace.truth),
+             round(duration / period) + 1,
+             lambda app: f"nan_frames={app.nan_frames} tx_errors={app.tx_errors}")
     return 0
-
-
-def _say(text: str) -> None:
-    print(f"{PROG}: {' '.join(text.split())}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -41,8 +41,7 @@ import configparser
 import json
 import os
 import re
-import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
 
@@ -50,9 +49,13 @@ import can
 import can.cli
 import can.util
 
-from sbwbus.busopen import one_line as _one_line, route_python_can_log
-from sbwbus.busopen import open_bus as open_bus  # re-exported: the CLIs open the bus through sbwbus.bus
-from sbwbus.errors import BusOpenError, ConfigError
+from sbwbus.busopen import one_line as _one_line
+from sbwbus.busopen import open_bus as open_bus  # re-exported: the old import path
+from sbwbus.shell import MAX_FLAG_SECONDS as MAX_FLAG_SECONDS  # re-exported: the old import path
+from sbwbus.shell import OneLineArgumentParser as OneLineArgumentParser  # re-exported: the old import path
+from sbwbus.shell import exit_status as exit_status  # re-exported: the old import path
+from sbwbus.shell import positive_seconds as positive_seconds  # re-exported: the old import path
+from sbwbus.errors import ConfigError
 
 #: Interface used when neither a flag nor any python-can configuration source names one.
 DEFAULT_INTERFACE = "socketcan"
@@ -331,43 +334,17 @@ def send_nonblocking(bus: can.BusABC, frame_id: int, data: bytes, t: float) -> b
     return True
 
 
-def exit_status(run: Callable[[], int], prog: str) -> int:
-    """Run a CLI body; map :class:`ConfigError` to exit 2 and :class:`BusOpenError` to exit 3,
-    each with one line ``prog: error: ...`` on stderr.  python-can's own warnings are routed
-    to stderr as one line each (:func:`route_python_can_log`)."""
-    route_python_can_log(prog)
-    try:
-        return run()
-    except ConfigError as error:
-        message, status = error, 2
-    except BusOpenError as error:
-        message, status = error, 3
-    print(f"{prog}: {' '.join(f'error: {message}'.split())}", file=sys.stderr)
-    return status
+class FrameSender:
+    """The transmit side both apps share: ``self.bus`` and a ``tx_errors`` counter.
 
+    :meth:`_send` sends one frame with :func:`send_nonblocking`; a refused frame is counted in
+    ``tx_errors``, never raised.  A subclass may replace ``_send`` (the replay writes its log).
+    """
 
-class OneLineArgumentParser(argparse.ArgumentParser):
-    """``argparse`` whose errors raise :class:`ConfigError` (one line, CLI exit 2) instead of
-    printing the usage and exiting."""
+    bus: can.BusABC
+    tx_errors: int
 
-    def error(self, message: str) -> None:  # type: ignore[override]
-        raise ConfigError(_one_line(message), "command line")
-
-
-#: Largest ``--duration`` / ``--period`` [s] (31.7 years): ``duration / period`` slots must
-#: stay an integer (1e308 s overflowed to inf).
-MAX_FLAG_SECONDS = 1e9
-
-
-def positive_seconds(text: str) -> float:
-    """``argparse`` type: a finite number of seconds > 0 and <= :data:`MAX_FLAG_SECONDS`."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of seconds > 0, got {text!r}") \
-            from None
-    if not (value > 0.0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {text!r}")
-    if value > MAX_FLAG_SECONDS:
-        raise argparse.ArgumentTypeError(f"must be at most {MAX_FLAG_SECONDS:g} s, got {text!r}")
-    return value
+    def _send(self, frame_id: int, data: bytes, t: float) -> None:
+        """Send one frame without blocking; a refused frame is counted, not raised."""
+        if not send_nonblocking(self.bus, frame_id, data, t):
+            self.tx_errors += 1

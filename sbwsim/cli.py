@@ -21,7 +21,6 @@ limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
 
 import argparse
 import dataclasses
-import math
 import shlex
 import sys
 from pathlib import Path
@@ -31,6 +30,7 @@ from ecu.calibration import EcuCalibration, load_calibration
 from ecu.fdi.core import CoreTuning, EcuCore
 from plant.scenario import load_scenario
 from sbwbus.errors import BusOpenError, ConfigError
+from sbwbus.shell import positive_seconds, seed_value
 from sbwsim.buslockstep import run_bus_lockstep
 from sbwsim.lockstep import Trace, run_lockstep
 from sbwsim.plots import plot_faults, plot_states
@@ -82,40 +82,9 @@ class StderrProgress:
             self.stream.write("\n")
 
 
-def _integer(text: str, minimum: int) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = minimum - 1
-    if value < minimum:
-        raise argparse.ArgumentTypeError(f"{text!r} must be an integer >= {minimum}")
-    return value
-
-
-def period_value(text: str) -> float:
-    """argparse type: one period [s], finite and > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number of seconds > 0")
-    return value
-
-
-def seed_value(text: str) -> int:
-    """argparse type: an integer >= 0."""
-    return _integer(text, 0)
-
-
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    return _integer(text, 1)
-
-
 def period_list(text: str) -> tuple[float, ...]:
-    """argparse type: comma-separated periods [s], each finite and > 0."""
-    return tuple(period_value(item.strip()) for item in text.split(","))
+    """argparse type: comma-separated periods [s], each as :func:`~sbwbus.shell.positive_seconds`."""
+    return tuple(positive_seconds(item.strip()) for item in text.split(","))
 
 
 def name_list(text: str) -> tuple[str, ...]:
@@ -131,7 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="sbw-sim", description="Run one scenario with the plant and the ECU; "
                                                        "write trace, metrics and plots.")
     parser.add_argument("scenario", metavar="SCENARIO", help="shipped scenario name or path to a .toml file")
-    parser.add_argument("--period", type=period_value, default=0.01, metavar="S",
+    parser.add_argument("--period", type=positive_seconds, default=0.01, metavar="S",
                         help="ECU period [s] (default 0.01)")
     parser.add_argument("--out", type=Path, metavar="DIR",
                         help="output directory (default out/<scenario>-<period ms>ms)")

@@ -47,8 +47,8 @@ from ecu.fdi.model import FAULT_NAMES
 from ecu.fdi.monitor import FaultState
 from plant.scenario import SCENARIO_DIR, list_scenarios, load_scenario
 from sbwbus.errors import ConfigError
-from sbwsim.cli import (OneLineParser, StderrProgress, check_period, name_list, period_list, period_value,
-                        positive_int)
+from sbwbus.shell import positive_int, positive_seconds
+from sbwsim.cli import OneLineParser, StderrProgress, check_period, name_list, period_list
 from sbwsim.lockstep import Trace, run_lockstep
 from sbwsim.virtualsensors import format_virtual, summarize_virtual, virtual_sensor_metrics
 
@@ -500,7 +500,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f"fault-free drives at {', '.join(f'{v:g}' for v in SWEEP_SPEEDS)} m/s x "
                             f"{2 ** len(SWEEP_PARAMETERS)} sign patterns of +-{SWEEP_FRACTION * 100:g} %% on "
                             f"{', '.join(SWEEP_PARAMETERS)} x seeds; target: 0 confirmed, 0 non-ok episodes")
-    sweep.add_argument("--sweep-duration", type=period_value, metavar="S",
+    sweep.add_argument("--sweep-duration", type=positive_seconds, metavar="S",
                        help=f"duration of each sweep run [s] (default {SWEEP_DURATION_S:g})")
     sweep.add_argument("--sweep-seeds", type=positive_int, metavar="N",
                        help=f"sweep seeds 1..N (default {SWEEP_SEEDS})")
