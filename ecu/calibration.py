@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -18,9 +17,13 @@ from ecu.fdi.parameters import (BankCalibration, DecisionCalibration, EcuCalibra
                                 ObserverCalibration, SpeedGridCalibration, SteeringCalibration,
                                 ToleranceCalibration, VehicleCalibration)
 from sbwbus.errors import ConfigError
+from sbwbus.schema import Table, read_toml, sub_table
 
 
-# per section: field -> (kind, lower bound, strictly greater?)  kinds: "pos", "nonneg", "vec", "neg_vec"
+#: Per ``[section]``: the dataclass it builds and, per key, the kind of value it holds:
+#: ``pos`` (> 0), ``nonneg`` (>= 0), ``frac`` (in (0, 0.5): a fraction of nominal), ``prob``
+#: (in (0, 1)), or a vector ``<sign>_vec<N>`` of N numbers each ``pos``, ``nonneg`` or ``neg``
+#: (< 0, the stable poles).  Every value is also within its physical range (:data:`_LIMITS`).
 _SECTIONS: dict[str, tuple[type, dict[str, str]]] = {
     "vehicle": (VehicleCalibration, {f.name: "pos" for f in dataclasses.fields(VehicleCalibration)}),
     "steering": (SteeringCalibration, {
@@ -73,35 +76,27 @@ def default_calibration_path() -> Path:
 def load_calibration(path: str | Path | None = None) -> EcuCalibration:
     """Load and validate a calibration TOML file (the shipped one when ``path`` is None)."""
     file = Path(path) if path is not None else default_calibration_path()
-    source = str(file)
-    try:
-        with open(file, "rb") as handle:
-            document = tomllib.load(handle)
-    except FileNotFoundError:
-        raise ConfigError("calibration file not found", source) from None
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"not valid TOML: {error}", source) from None
-    return calibration_from_mapping(document, source)
+    return calibration_from_mapping(read_toml(file, str(file), "calibration file"), str(file))
+
+
+#: The bounds of each kind of :data:`_SECTIONS` (keyword arguments of ``Table.number``).
+_BOUNDS: dict[str, dict[str, Any]] = {
+    "pos": {"minimum": 0.0, "strict": True}, "nonneg": {"minimum": 0.0},
+    "neg": {"maximum": 0.0, "maximum_strict": True},
+    "frac": {"minimum": 0.0, "strict": True, "maximum": 0.5, "maximum_strict": True},
+    "prob": {"minimum": 0.0, "strict": True, "maximum": 1.0, "maximum_strict": True},
+}
 
 
 def calibration_from_mapping(document: dict[str, Any], source: str) -> EcuCalibration:
     """Validate a parsed TOML document into an :class:`EcuCalibration`."""
-    unknown = sorted(set(document) - set(_SECTIONS))
-    if unknown:
-        raise ConfigError(f"unknown section [{unknown[0]}]; expected one of {sorted(_SECTIONS)}", source)
+    top = Table(document, "", source, tuple(_SECTIONS))
     parts = {}
     for section, (klass, kinds) in _SECTIONS.items():
-        table = document.get(section)
-        if not isinstance(table, dict):
-            raise ConfigError(f"missing section [{section}]", source)
-        unknown = sorted(set(table) - set(kinds))
-        if unknown:
-            raise ConfigError(f"unknown key {section}.{unknown[0]} = {table[unknown[0]]!r}", source)
+        table = Table(sub_table(top, section, True), f"{section}.", source, tuple(kinds))
         values = {}
         for key, kind in kinds.items():
-            if key not in table:
-                raise ConfigError(f"missing key {section}.{key}", source)
-            values[key] = _checked(f"{section}.{key}", table[key], kind, source)
+            values[key] = _checked(table, key, kind)
         parts[section] = klass(**values)
     grid = parts["speed_grid"]
     if not grid.min_m_per_s < grid.max_m_per_s:
@@ -117,31 +112,17 @@ def calibration_from_mapping(document: dict[str, Any], source: str) -> EcuCalibr
     return EcuCalibration(source=source, **parts)
 
 
-def _checked(key: str, value: Any, kind: str, source: str) -> Any:
-    if kind[:-1].endswith("vec"):
-        length = int(kind[-1])
-        if not isinstance(value, list) or len(value) != length:
-            raise ConfigError(f"{key} = {value!r} must be a list of {length} numbers", source)
-        items = tuple(_number(key, item, source) for item in value)
-        if kind.startswith("neg") and any(item >= 0.0 for item in items):
-            raise ConfigError(f"{key} = {value!r} must all be < 0 (stable poles)", source)
-        if kind.startswith("pos") and any(item <= 0.0 for item in items):
-            raise ConfigError(f"{key} = {value!r} must all be > 0", source)
-        if kind.startswith("nonneg") and any(item < 0.0 for item in items):
-            raise ConfigError(f"{key} = {value!r} must all be >= 0", source)
+def _checked(table: Table, key: str, kind: str) -> float | tuple[float, ...]:
+    """One value of ``kind`` (:data:`_SECTIONS`), then its physical range."""
+    name = table.prefix + key
+    if "_vec" in kind:
+        sign, _, length = kind.partition("_vec")
+        items = table.numbers(key, length=int(length), **_BOUNDS[sign])
         for item in items:
-            _in_range(key, item, source, f"{value!r}: {item!r}")
+            _in_range(name, item, table.source, f"{table.table[key]!r}: {item!r}")
         return items
-    number = _number(key, value, source)
-    if kind == "pos" and number <= 0.0:
-        raise ConfigError(f"{key} = {value!r} must be > 0", source)
-    if kind == "nonneg" and number < 0.0:
-        raise ConfigError(f"{key} = {value!r} must be >= 0", source)
-    if kind == "frac" and not 0.0 < number < 0.5:
-        raise ConfigError(f"{key} = {value!r} must be in (0, 0.5) (a fraction of nominal)", source)
-    if kind == "prob" and not 0.0 < number < 1.0:
-        raise ConfigError(f"{key} = {value!r} must be in (0, 1)", source)
-    _in_range(key, number, source, repr(value))
+    number = table.number(key, **_BOUNDS[kind])
+    _in_range(name, number, table.source, repr(table.table[key]))
     return number
 
 
@@ -158,11 +139,3 @@ def _in_range(key: str, number: float, source: str, shown: str) -> None:
     if not low <= number <= high:
         raise ConfigError(f"{key} = {shown} is outside the physical range [{low:g}, {high:g}]",
                           source)
-
-
-def _number(key: str, value: Any, source: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{key} = {value!r} must be a number, not {type(value).__name__}", source)
-    if not math.isfinite(value):
-        raise ConfigError(f"{key} = {value!r} must be finite", source)
-    return float(value)

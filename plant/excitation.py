@@ -34,7 +34,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from plant.schema import Table
+from sbwbus.schema import Table
 
 EXCITATION_KINDS = ("sines", "steps", "chirp", "random")
 # Keys of an [excitation] table besides "kind": (required, optional) per kind.

@@ -20,12 +20,11 @@ message naming the file, the key and the value.
 from __future__ import annotations
 
 import dataclasses
-import math
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
 from sbwbus.errors import ConfigError
+from sbwbus.schema import Table, check_number, read_toml
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 DEFAULT_PARAMETERS_PATH = PACKAGE_DIR / "vehicle.toml"
@@ -65,28 +64,6 @@ def display_path(path: Path | str) -> str:
     if resolved.is_relative_to(PACKAGE_DIR.parent):
         return resolved.relative_to(PACKAGE_DIR.parent).as_posix()
     return str(path)
-
-
-def check_number(key: str, value: object, source: str | None, *, minimum: float = 0.0,
-                 strict: bool = True) -> float:
-    """Return ``value`` as a finite float ``> minimum`` (or ``>= minimum`` if not ``strict``).
-
-    Raises
-    ------
-    ConfigError
-        One line naming ``source``, ``key`` and the value if the value is not an int or float
-        (bool is refused), is NaN/inf or is out of range.
-    """
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{key} = {value!r} must be a number, not {type(value).__name__}",
-                          source)
-    number = float(value)
-    if not math.isfinite(number):
-        raise ConfigError(f"{key} = {number!r} must be finite", source)
-    if (number <= minimum) if strict else (number < minimum):
-        relation = ">" if strict else ">="
-        raise ConfigError(f"{key} = {number!r} must be {relation} {minimum:g}", source)
-    return number
 
 
 def check_mismatch_fraction(key: str, value: object, source: str | None) -> float:
@@ -186,7 +163,7 @@ class PlantParameters:
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
-            check_number(field.name, getattr(self, field.name), None,
+            check_number(field.name, getattr(self, field.name), None, minimum=0.0,
                          strict=field.name not in NON_NEGATIVE_FIELDS)
 
     def with_model_mismatch(self, fraction: float) -> PlantParameters:
@@ -209,7 +186,7 @@ class PlantParameters:
         ConfigError
             If ``fraction`` is not finite or ``|fraction| >= 1``.
         """
-        fraction = check_number("model_mismatch", fraction, None, minimum=-1.0)
+        fraction = check_number("model_mismatch", fraction, None, minimum=-1.0, strict=True)
         if fraction >= 1.0:
             raise ConfigError(f"model_mismatch = {fraction!r} must be < 1")
         changes = {name: getattr(self, name) * (1.0 + sign * fraction)
@@ -249,18 +226,7 @@ def load_plant_parameters(path: Path | str | None = None) -> PlantParameters:
     """
     file_path = DEFAULT_PARAMETERS_PATH if path is None else Path(path)
     source = display_path(file_path)
-    try:
-        with open(file_path, "rb") as stream:
-            table = tomllib.load(stream)
-    except OSError as error:
-        raise ConfigError(f"cannot read parameter file: {error.strerror}", source) from error
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"not valid TOML: {error}".replace("\n", " "), source) from error
-    known = {field.name for field in dataclasses.fields(PlantParameters)}
-    values: dict[str, float] = {}
-    for key, value in table.items():
-        if key not in known:
-            raise ConfigError(f"unknown key {key} = {value!r} (known keys: "
-                              f"{', '.join(sorted(known))})", source)
-        values[key] = check_number(key, value, source, strict=key not in NON_NEGATIVE_FIELDS)
-    return PlantParameters(**values)
+    document = read_toml(file_path, source, "parameter file")
+    table = Table(document, "", source, tuple(sorted(f.name for f in dataclasses.fields(PlantParameters))))
+    return PlantParameters(**{key: table.number(key, minimum=0.0, strict=key not in NON_NEGATIVE_FIELDS)
+                              for key in document})

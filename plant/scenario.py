@@ -27,19 +27,17 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
 from plant.excitation import RANDOM_COMPONENTS, ExcitationSpec, parse_excitation
 from plant.faults import FAULT_SHAPES, FAULT_TARGETS, MULTIPLICATIVE_TARGETS, SHAPE_KEYS, FaultSpec
 from plant.limits import check_scenario
-from plant.params import (MISMATCH_SIGNS, PACKAGE_DIR, ParameterMismatch, check_mismatch_fraction,
-                          check_number, display_path)
-from plant.schema import MISSING, Table, sub_table
+from plant.params import MISMATCH_SIGNS, PACKAGE_DIR, ParameterMismatch, check_mismatch_fraction, display_path
 from plant.sensors import SensorNoise
 from plant.speed import SpeedProfile, parse_speed
 from sbwbus.errors import ConfigError
+from sbwbus.schema import MISSING, Table, check_number, read_toml, sub_table
 
 SCENARIO_DIR = PACKAGE_DIR / "scenarios"
 _TOP_KEYS = ("name", "description", "duration", "speed", "seed", "model_mismatch", "mismatch",
@@ -214,14 +212,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             raise ConfigError(f"unknown scenario {text!r} (shipped: "
                               f"{', '.join(list_scenarios())})", display_path(SCENARIO_DIR))
     source = display_path(path)
-    try:
-        with open(path, "rb") as stream:
-            table = tomllib.load(stream)
-    except OSError as error:
-        raise ConfigError(f"cannot read scenario file: {error.strerror}", source) from error
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError(f"not valid TOML: {error}".replace("\n", " "), source) from error
-    return parse_scenario(table, source)
+    return parse_scenario(read_toml(path, source, "scenario file"), source)
 
 
 def sign_patterns(fraction: float) -> tuple[dict[str, float], ...]:
@@ -280,7 +271,7 @@ def scenario_with(base: Scenario, *, speed: float | SpeedProfile | Mapping | Non
     if mismatch is not None:
         changes["mismatch"] = ParameterMismatch.from_mapping(mismatch, source)
     if duration is not None:
-        changes["duration_s"] = check_number("duration", duration, source)
+        changes["duration_s"] = check_number("duration", duration, source, minimum=0.0, strict=True)
     if seed is not None:
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ConfigError(f"seed = {seed!r} must be an integer >= 0", source)

@@ -16,8 +16,7 @@ import bisect
 import dataclasses
 from collections.abc import Sequence
 
-from plant.params import check_number
-from plant.schema import Table
+from sbwbus.schema import Table, check_number
 from sbwbus.errors import ConfigError
 
 SPEED_PROFILE_KEYS = ("times", "values")

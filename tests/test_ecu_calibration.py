@@ -160,13 +160,13 @@ def test_missing_section(tmp_path):
     text = shipped_text()
     head, _, _ = text.partition("[noise]")
     msg = load_error(write_variant(tmp_path, head))
-    assert "missing section" in msg and "noise" in msg
+    assert "missing required key noise" in msg          # one wording for every loader (sbwbus.schema)
 
 
 def test_missing_key(tmp_path):
     text = replace_line(shipped_text(), "speed_m_per_s", "")
     msg = load_error(write_variant(tmp_path, text))
-    assert "missing key" in msg and "vehicle.speed_m_per_s" in msg
+    assert "missing required key vehicle.speed_m_per_s" in msg
 
 
 @pytest.mark.parametrize("poles", ["[-10.0, 12.0, -14.0, -16.0]", "[-10.0, -12.0, 0.0, -16.0]"])
@@ -323,14 +323,14 @@ def test_missing_new_section(tmp_path, section):
     following = text.find("\n[", start + 1)
     text = text[:start] + (text[following:] if following >= 0 else "\n")
     msg = load_error(write_variant(tmp_path, text))
-    assert "missing section" in msg and section in msg
+    assert f"missing required key {section}" in msg
 
 
 @pytest.mark.parametrize("key, section", [("steering_damping", "tolerance"), ("sensor_drift_walk_per_sqrt_s", "bank"),
                                           ("separation_window_s", "decision"), ("max_m_per_s", "speed_grid")])
 def test_missing_key_in_new_sections(tmp_path, key, section):
     msg = load_error(write_variant(tmp_path, replace_line(shipped_text(), key, "")))
-    assert "missing key" in msg and f"{section}.{key}" in msg
+    assert f"missing required key {section}.{key}" in msg
 
 
 # ------------------------------------------------------------------------- physical ranges

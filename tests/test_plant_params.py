@@ -62,12 +62,12 @@ def test_unknown_key_is_refused(tmp_path):
     path = write(tmp_path, "mass_kgs = 290.0\n")
     with pytest.raises(ConfigError) as error:
         load_plant_parameters(path)
-    assert str(error.value).startswith(f"{path}: unknown key mass_kgs = 290.0 (known keys: ")
+    assert str(error.value).startswith(f"{path}: unknown key mass_kgs = 290.0 (allowed: ")
     assert "\n" not in str(error.value)
 
 
 def test_missing_file_and_bad_toml_are_config_errors(tmp_path):
-    with pytest.raises(ConfigError, match="cannot read parameter file"):
+    with pytest.raises(ConfigError, match="parameter file not found"):
         load_plant_parameters(tmp_path / "absent.toml")
     with pytest.raises(ConfigError, match="not valid TOML") as error:
         load_plant_parameters(write(tmp_path, "mass_kg = = 3\n"))

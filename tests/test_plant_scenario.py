@@ -262,7 +262,7 @@ def test_structural_errors(tmp_path):
     with pytest.raises(ConfigError, match="not valid TOML") as error:
         load_scenario(path)
     assert "\n" not in str(error.value)
-    with pytest.raises(ConfigError, match="cannot read scenario file"):
+    with pytest.raises(ConfigError, match="scenario file not found"):
         load_scenario(tmp_path / "absent.toml")
 
 

@@ -36,8 +36,8 @@ SHELL = ["sbwbus/clock.py", "sbwbus/runner.py", "sbwbus/bus.py", "sbwbus/busopen
          "ecu/app.py", "ecu/inputs.py", "ecu/frames.py", "ecu/cli.py", "ecu/replay.py",
          "plant/app.py", "plant/cli.py", "sbwsim/buslockstep.py"]
 PLANT_PURE_MAX_LINES = 300
-PLANT_PURE = ["params", "dynamics", "sensors", "faults", "excitation", "schema", "speed", "limits",
-              "scenario", "simulator"]
+PLANT_PURE = ["params", "dynamics", "sensors", "faults", "excitation", "speed", "limits", "scenario",
+              "simulator"]
 
 _WIDE = re.compile(r"except\s*(\(\s*)?(Exception|BaseException)\b")
 
