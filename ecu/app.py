@@ -12,7 +12,8 @@ subclass may change:
    arrives and recover by themselves;
 2. build :class:`ecu.fdi.core.EcuInputs` (timeouts supervised at ``t``; ``valid=False`` while any
    required input is invalid) and call :meth:`ecu.fdi.core.EcuCore.step`;
-3. encode (:class:`ecu.frames.OutputEncoder`) and send the status, magnitude and health frames.
+3. encode (:class:`ecu.frames.OutputEncoder`) and send the status, magnitude, virtual-sensor and
+   health frames (:class:`sbwbus.bus.FrameSender`: a refused frame is counted in ``tx_errors``).
 
 The app reads no clock: ``t`` is the tick time on the caller's time base (real time, lockstep
 FakeClock, or a log's timestamps) and stamps the frames sent.  Loop health (overruns, worst

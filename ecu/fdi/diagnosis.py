@@ -4,11 +4,16 @@
 :mod:`ecu.fdi.decision`; ``step(y, torque, speed)`` advances both by one period and returns a
 :class:`Verdict`.  The rules (formulas in :mod:`ecu.fdi.decision` and the README):
 
-* all ``ok`` until ``max_j W_j >= h_detect``;
-* then the faults of the best explanation are ``suspected`` until one hypothesis is confirmable
-  (``confirmed``, latched until the end test clears it or a better hypothesis is confirmable);
-* ``not_isolable`` when the best explanation is not well posed at this speed, or when its gap to
-  the strongest rival is projected to stay below ``h_isolate`` over the horizon;
+* all ``ok`` until ``max_j W_j >= h_detect`` (the episode starts);
+* then ``suspected``: every fault of an explanation that explains the data (``W >= h_detect``)
+  within ``h_isolate`` of the best one, accumulated over the episode (a suspicion is withdrawn
+  only by a confirmation or the end test);
+* ``confirmed``: the best explanation or one of its subsets once it is confirmable (its faults
+  only; the others are ``ok``), latched until the end test clears it or another hypothesis is
+  confirmable; a level test re-levels its magnitudes when they change;
+* ``not_isolable`` (with the candidates) when the best explanation is not well posed at this
+  speed and beats its subsets by ``h_isolate``, or when its gap to the strongest rival is
+  projected to stay below ``h_isolate`` over the horizon (after the separation window);
 * a confirmed multiplicative fault without the excitation to separate it from "gone" within the
   horizon is ``not_estimable``, its last confident magnitude held;
 * the end test returns states and magnitudes to ok / 0 together.
@@ -44,6 +49,7 @@ class Verdict:
     candidates : tuple of str
         Faults of the ambiguous explanations while ``not_isolable`` (empty otherwise).
     detected : bool
+        An episode is open (some hypothesis passed ``h_detect`` and the end test has not closed it).
     best : tuple of str
         The best explanation (largest ``W``), for traces.
     """
