@@ -17,12 +17,16 @@ By default the internal steps between two samples run as one compiled call
 importing this module stays cheap); ``compiled=False`` runs the pure-python path above
 (:func:`plant.dynamics.step` per internal step), the kernel's oracle.  Both evaluate the same
 inputs at the same instants; the sensor noise is drawn here in either case.
+
+``torque=`` replaces the scenario's excitation by a function of time the caller controls (a
+closed-loop controller sets the command it holds for the next period; pure-python path only).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -80,15 +84,19 @@ class PlantSimulator:
         Internal integration grid, 0 < dt ≤ 1 ms.
     compiled : bool
         Integrate with the compiled kernel (default) or the pure-python oracle.
+    torque : callable, optional
+        τ_s(t) [N m] instead of the scenario's excitation (needs ``compiled=False``: the
+        kernel reads the excitation from its tables).
 
     Raises
     ------
     ConfigError
-        Bad ``dt_internal_s`` (or a bad scenario name/file).
+        Bad ``dt_internal_s``, ``torque`` with ``compiled=True`` (or a bad scenario name/file).
     """
 
     def __init__(self, scenario: Scenario | str | Path, params: PlantParameters | None = None,
-                 dt_internal_s: float = MAX_INTERNAL_STEP_S, compiled: bool = True) -> None:
+                 dt_internal_s: float = MAX_INTERNAL_STEP_S, compiled: bool = True,
+                 torque: Callable[[float], float] | None = None) -> None:
         if not isinstance(scenario, Scenario):
             scenario = load_scenario(scenario)
         if isinstance(dt_internal_s, bool) or not isinstance(dt_internal_s, (int, float)) \
@@ -103,7 +111,10 @@ class PlantSimulator:
                             else true_params.with_parameter_mismatch(scenario.mismatch))
         self.dt_internal_s = float(dt_internal_s)
         self._speed_at = scenario.speed_at
-        self._torque = scenario.excitation.torque_function(scenario.seed)
+        if torque is not None and compiled:
+            raise ConfigError("an external torque needs compiled=False (the kernel reads the "
+                              "scenario's excitation)", "PlantSimulator")
+        self._torque = torque or scenario.excitation.torque_function(scenario.seed)
         self._faults = FaultSchedule(scenario.faults, scenario.seed)
         self._sensors = SensorModel(scenario.noise, self.true_params, scenario.seed)
         self._caf_nominal = self.nominal_params.front_cornering_stiffness_n_per_rad
