@@ -5,7 +5,7 @@ Sensor frames are recorded once from :class:`plant.app.PlantApp` (E2E-protected,
 ECU: :meth:`ecu.app.EcuApp.tick` = drain the five input frames, receive checks and E2E, the core,
 encode and send the five output frames.
 
-* **cycle**: ``EcuApp.tick`` per period (FakeClock time base, as in ``tests/test_app_*.py``), the
+* **cycle**: ``EcuApp.tick`` per period (FakeClock time base, as in ``tests/component/test_app_*.py``), the
   ECU and one peer bus (sensors + tester) on the channel; the core's share timed inside it;
 * **latency**: from the return of the ``send`` of the last input frame of a period to the
   return of the tester's ``recv`` that yields ``EcuFaultStatus`` -- one thread, the tester polls

@@ -43,10 +43,10 @@ ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {"decision": "ecu/fdi/decision.py", "diagnosis": "ecu/fdi/diagnosis.py"}
 MODULES = {"decision": "ecu.fdi.decision", "diagnosis": "ecu.fdi.diagnosis"}
 #: fast first: pytest stops at the first failure (``-x``)
-#: (tests/test_fdi_bank.py exercises the filter bank alone and takes minutes: not in the selection;
-#: tests/test_verdicts.py is the slow full-length version of tests/test_verdicts_fast.py)
-SELECTION = ["tests/test_fdi_decision.py", "tests/test_mutation_kills.py", "tests/test_verdicts_fast.py"]
-QUICK_SELECTION = ["tests/test_fdi_decision.py"]
+#: (tests/unit/test_fdi_bank.py exercises the filter bank alone and takes minutes: not in the selection;
+#: tests/integration/test_verdicts.py is the slow full-length version of tests/integration/test_verdicts_fast.py)
+SELECTION = ["tests/unit/test_fdi_decision.py", "tests/unit/test_mutation_kills.py", "tests/integration/test_verdicts_fast.py"]
+QUICK_SELECTION = ["tests/unit/test_fdi_decision.py"]
 RESULTS = ROOT / "benchmarks" / "mutation.json"
 IGNORE = shutil.ignore_patterns(".venv", ".git", "__pycache__", "*.egg-info", "mutants", "figures", ".pytest_cache")
 

@@ -24,7 +24,7 @@ Every check names the scenario key, the value, the limit and why, e.g.
 - **noise** (1-sigma): at most the DBC range of its signal (``Sideslip`` 0.6 rad, ``YawRate``
   3.2 rad/s, ``SteerAngle`` 0.8 rad, ``SteerRate`` 16 rad/s).
 
-``tests/test_plant_limits.py`` checks the DBC-derived numbers against ``dbc/sbw.dbc``.
+``tests/contract/test_plant_limits.py`` checks the DBC-derived numbers against ``dbc/sbw.dbc``.
 """
 
 from __future__ import annotations

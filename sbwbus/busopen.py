@@ -4,7 +4,7 @@
 CLIs' exit 3), with the interface's own message on one line; :func:`route_python_can_log`
 prints python-can's warnings as ``prog: python-can: ...`` lines, each distinct text once.  The
 two deliberately wide exception handlers of the project live here, each with its reason
-(tests/test_source_rules.py allows them in this module only).
+(tests/contract/test_source_rules.py allows them in this module only).
 """
 
 from __future__ import annotations

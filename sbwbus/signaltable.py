@@ -1,7 +1,7 @@
 """The README's signal table, generated from the DBC (never typed by hand).
 
 ``python -m sbwbus.signaltable [DBC]`` prints a Markdown table: message, ID, sender, cycle time,
-E2E data ID, and per signal its bits, unit, range and resolution.  ``tests/test_readme.py``
+E2E data ID, and per signal its bits, unit, range and resolution.  ``tests/contract/test_readme.py``
 checks that the README holds exactly this output between its markers.
 """
 

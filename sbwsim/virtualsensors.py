@@ -17,7 +17,7 @@ over the runs of a (scenario, period, fault); :func:`format_virtual` prints them
 prints the table and writes the rows to its JSON report as ``virtual_sensors``).
 
 ``python -m sbwsim.virtualsensors REPORT.json [--update README.md]`` renders the README's
-virtual-sensor block from such a report (``tests/test_readme.py`` checks it is).
+virtual-sensor block from such a report (``tests/contract/test_readme.py`` checks it is).
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ Closed forms (start-up, issue 9): with ``C = I`` the pole placement has the uniq
 its full-rank branch ``K = B^+ (diag(p) - A^T)`` with ``B = C^T = I``), so ``N = diag(n)`` exactly,
 and with a diagonal ``N`` and ``Q`` the Lyapunov equation is ``P_ij = -Q_ij / (n_i + n_j)``.  Both
 agree with ``place_poles`` and ``solve_continuous_lyapunov`` to 1e-12 (checked over several
-calibrations' grids in tests/test_fdi_tables.py; on the development machine to the bit); any
+calibrations' grids in tests/unit/test_fdi_tables.py; on the development machine to the bit); any
 other ``C`` or ``N`` goes through SciPy, imported on first use.  :func:`design_observers`
 designs a whole speed grid in one batched pass.
 """

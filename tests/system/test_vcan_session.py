@@ -18,7 +18,7 @@ the same time (the two vCPUs run both start-ups side by side)::
   test: its frames there prove the channel came from the file;
 - crafted frames, before the plant starts: the test's frames are the only non-ECU frames on
   vcan0 (checked in the capture), so every counter has an exact expected value after each
-  step, as the component tests (``tests/test_app_ecu_rx.py``) predict.  E2E frames are built on
+  step, as the component tests (``tests/component/test_app_ecu_rx.py``) predict.  E2E frames are built on
   the host (CRC with :func:`sbwbus.e2e.e2e_crc`, counter in the low nibble of byte 1) and
   cross-checked with cantools;  the repeated counter is one ``cangen -n 2`` (two identical
   frames back to back from one process: no race with the input timeout);

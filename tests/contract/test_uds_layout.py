@@ -9,7 +9,7 @@ import pytest
 
 from ecu.uds.dtctable import DID_BEGIN, DID_END, DTC_BEGIN, DTC_END, did_table, dtc_table, readme_block, updated
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 UDS = sorted((ROOT / "ecu" / "uds").glob("*.py"))
 IO_MODULES = {"nvmfile.py"}
 FORBIDDEN = {"can", "isotp", "time", "logging", "random", "socket", "threading", "os", "subprocess", "secrets"}

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from sbwsim import quality, qualityreport
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from tests.test_quality import _fault, _record, _sweep_record  # noqa: E402  (the fake run records)
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+from tests.integration.test_quality import _fault, _record, _sweep_record  # noqa: E402  (the fake run records)
 
 MACHINE = {"platform": "Linux-test", "python": "3.11.7", "cpu_count": 2}
 

@@ -147,7 +147,7 @@ def test_sbw_plant_exits_2_on_it(overflowing, capsys):
 
 
 def test_a_key_with_a_line_break_stays_one_line():
-    r"""Found by tests/test_fuzz_loaders.py: an unknown key "\n" split the error in two lines."""
+    r"""Found by tests/unit/test_fuzz_loaders.py: an unknown key "\n" split the error in two lines."""
     with pytest.raises(ConfigError) as caught:
         parse(HEAD + '"a\\nb" = 1\n' + SINES)
     assert len(str(caught.value).splitlines()) == 1 and "unknown key a\\nb = 1" in str(caught.value)

@@ -6,9 +6,9 @@
   and magnitudes equal to 1e-9 relative, with ``EcuCore`` built with ``CoreTuning(compiled=True)``
   (the product) and ``compiled=False`` (the readable implementation);
 * that agreement is not vacuous: each scenario with a fault reaches ``confirmed`` or
-  ``not_isolable`` on the product path (checked against the plant's truth in tests/test_verdicts*.py).
+  ``not_isolable`` on the product path (checked against the plant's truth in tests/integration/test_verdicts*.py).
 
-The filter bank alone is compared with the loop-per-filter oracle in tests/test_fdi_bank.py.
+The filter bank alone is compared with the loop-per-filter oracle in tests/unit/test_fdi_bank.py.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from ecu.fdi.observer import SlidingModeObserver
 from plant.scenario import load_scenario, scenario_with
 from sbwsim.lockstep import Trace, run_lockstep
 
-SCENARIOS = sorted(p.stem for p in (Path(__file__).parents[1] / "plant" / "scenarios").glob("*.toml")
+SCENARIOS = sorted(p.stem for p in (Path(__file__).parents[2] / "plant" / "scenarios").glob("*.toml")
                    if not p.stem.endswith("-clean"))
 REL = 1e-9
 

@@ -19,13 +19,13 @@ from pathlib import Path
 import can
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 INTERFACES = sorted(can.VALID_INTERFACES)
 #: Opens anywhere: the CLI runs for --duration and stops cleanly.
 OPENS_HERE = frozenset({"virtual"})
 #: Never started by a test.  udp_multicast does not fail here: it opens, joins an IP multicast
 #: group on the host's network and sends every frame there; a test must not put frames on a
-#: network.  Its open path is the same open_bus as everyone's (tests/test_app_bus.py).
+#: network.  Its open path is the same open_bus as everyone's (tests/component/test_app_bus.py).
 NOT_STARTED = {"udp_multicast": "opens here and would send frames to the host's network"}
 #: A channel that cannot exist, so that socketcan fails even where the kernel has CAN.
 CHANNEL = {"socketcan": "sbwnone0"}

@@ -218,7 +218,7 @@ def test_blank_lines_are_skipped_but_counted():
     ("9" * 5000 + ".5", "is out of range"),                   # was int()'s 4300-digit ValueError
     ("-1e15", "is out of range"), ("1e15", "is out of range")])
 def test_a_timestamp_out_of_range_is_a_bad_line(stamp, reason):
-    """Found by tests/test_fuzz_logreader.py: both escaped as tracebacks from sbw-ecu replay."""
+    """Found by tests/unit/test_fuzz_logreader.py: both escaped as tracebacks from sbw-ecu replay."""
     with pytest.raises(CandumpLineError, match=re.escape(reason)) as caught:
         one(f"({stamp}) vcan0 123#00\n")
     assert caught.value.line == 1 and len(str(caught.value)) < 200

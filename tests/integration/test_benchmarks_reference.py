@@ -7,7 +7,7 @@ from pathlib import Path
 
 # benchmarks/ is not an installed package (pyproject lists ecu, plant, sbwbus, sbwsim): make the
 # repository root importable also under a bare ``pytest`` or from another directory
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import numpy as np
 import pytest

@@ -5,7 +5,7 @@ from pathlib import Path
 from sbwbus.signaltable import readme_block, signal_table
 from sbwsim import virtualsensors
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 README = ROOT / "README.md"
 #: the sbw-quality report the README quotes for the virtual sensors
 VIRTUAL_REPORT = "docs/quality/virtual-sensors-10ms.json"

@@ -14,7 +14,7 @@ from sbwsim.buslockstep import run_bus_lockstep
 from sbwsim.lockstep import Trace, run_lockstep
 
 PERIOD = 0.01
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def short(name: str, duration_s: float):

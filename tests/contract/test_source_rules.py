@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 PRODUCT_PACKAGES = ("ecu", "plant", "sbwbus", "sbwsim")
 
 #: Modules allowed wide ``except Exception`` (how many): the call into python-can's drivers,

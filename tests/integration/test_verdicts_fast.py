@@ -14,7 +14,7 @@ The shipped fault scenarios, shortened (``sbwsim.lockstep.run_lockstep`` at 10 m
 * the ill-posed pair (C_af with a steering-angle bias): both ``not_isolable`` within 0.25 s,
   both named as candidates, nothing estimated.
 
-Bounds: ``ISSUE`` / ``VERDICTS`` are those of ``tests/test_verdicts.py`` (the issue's target, or
+Bounds: ``ISSUE`` / ``VERDICTS`` are those of ``tests/integration/test_verdicts.py`` (the issue's target, or
 that file's measured bound) where these short runs meet them; ``MEASURED`` is the largest value of
 the two seeds on these short runs (commit f21b5d3) plus 20 %, with the values given.
 """
