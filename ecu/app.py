@@ -12,7 +12,8 @@ subclass may change:
    arrives and recover by themselves;
 2. build :class:`ecu.fdi.core.EcuInputs` (timeouts supervised at ``t``; ``valid=False`` while any
    required input is invalid) and call :meth:`ecu.fdi.core.EcuCore.step`;
-3. encode (:class:`ecu.frames.OutputEncoder`) and send the status, magnitude and health frames.
+3. encode (:class:`ecu.frames.OutputEncoder`) and send the status, magnitude, virtual-sensor and
+   health frames (:class:`sbwbus.bus.FrameSender`: a refused frame is counted in ``tx_errors``).
 
 With a diagnostic node attached (:meth:`EcuApp.attach_diagnostics`, :mod:`ecu.diag`), the drain
 hands the frames of the diagnostic IDs to it instead of the receiver, the node is stepped after
@@ -36,7 +37,7 @@ from ecu.fdi.core import EcuCore, EcuInputs, EcuOutputs
 from ecu.frames import OutputEncoder
 from ecu.inputs import InputReceiver, RxConfig
 from ecu.uds.services import ResetType
-from sbwbus.bus import send_nonblocking
+from sbwbus.bus import FrameSender
 from sbwbus.codec import Codec
 from sbwbus.errors import ConfigError
 from sbwbus.runner import LoopStats
@@ -55,7 +56,7 @@ class EcuAppConfig:
                               f">= 1", "EcuAppConfig")
 
 
-class EcuApp:
+class EcuApp(FrameSender):
     """One ECU on one bus.
 
     Parameters
@@ -194,8 +195,3 @@ class EcuApp:
                          is_error=msg.is_error_frame, is_fd=msg.is_fd)
         self.drain_limit_hits += 1
         return limit
-
-    def _send(self, frame_id: int, data: bytes, t: float) -> None:
-        """Send one frame without blocking; a refused frame is counted, not raised."""
-        if not send_nonblocking(self.bus, frame_id, data, t):
-            self.tx_errors += 1

@@ -7,6 +7,8 @@ order of the ECU's messages:
   timeout / CRC / counter comm-fault flags (signals ``<Message>Timeout``, ``<Message>CrcError``,
   ``<Message>CounterError``), and the not-isolable candidate mask;
 - ``EcuSensorFault``, ``EcuParamFault`` (E2E): reconstructed magnitudes [SI];
+- ``EcuVirtualSensors`` (E2E): yaw rate and steering angle with a confirmed sensor fault removed,
+  each with its qualifier, and the observer's sideslip (:mod:`ecu.fdi.virtual`);
 - ``EcuHealth``: loop overruns, worst execution time, RX error frames and timeouts;
 - ``EcuRxErrors``: bad DLC, bad CRC, counter errors, unknown IDs.
 
@@ -21,11 +23,11 @@ from collections.abc import Mapping
 from types import MappingProxyType
 
 from ecu.fdi.core import EcuOutputs
+from ecu.fdi.virtual import VirtualSensors
 from ecu.inputs import InputReceiver
 from ecu.fdi.model import FAULT_NAMES
 from sbwbus.codec import Codec, MessageCodec
 from sbwbus.e2e import E2EProtector
-from sbwbus.errors import ConfigError
 
 #: Per fault: (state signal, magnitude signal, magnitude message, bit of NotIsolableMask).
 FAULT_SIGNALS: Mapping[str, tuple[str, str, str, int]] = MappingProxyType({
@@ -37,8 +39,24 @@ FAULT_SIGNALS: Mapping[str, tuple[str, str, str, int]] = MappingProxyType({
 STATUS = "EcuFaultStatus"
 HEALTH = "EcuHealth"
 RX_ERRORS = "EcuRxErrors"
+VIRTUAL = "EcuVirtualSensors"
+#: Signals of ``EcuVirtualSensors`` in DBC order, from the fields of :class:`VirtualSensors`.
+VIRTUAL_SIGNALS: Mapping[str, str] = MappingProxyType({
+    "YawRateQualifier": "yaw_rate_qualifier", "SteerAngleQualifier": "steering_angle_qualifier",
+    "YawRateCorrected": "yaw_rate_rad_per_s", "SteerAngleCorrected": "steering_angle_rad",
+    "SideslipEst": "sideslip_rad", "SideslipEstValid": "sideslip_valid",
+})
 FLAG_SUFFIXES = ("Timeout", "CrcError", "CounterError")
-OUTPUT_MESSAGES = (STATUS, "EcuSensorFault", "EcuParamFault", HEALTH, RX_ERRORS)
+OUTPUT_MESSAGES = (STATUS, "EcuSensorFault", "EcuParamFault", VIRTUAL, HEALTH, RX_ERRORS)
+#: ``{message: signals}`` the encoder needs in the DBC (for ``Codec.require``), DBC order.
+OUTPUT_REQUIREMENTS: Mapping[str, tuple[str, ...]] = MappingProxyType({
+    STATUS: (*(state for state, *_ in FAULT_SIGNALS.values()), "ObserverStatus", "NotIsolableMask"),
+    "EcuSensorFault": ("YrsFaultEst", "SasFaultEst"),
+    "EcuParamFault": ("DeltaCafEst", "DeltaRsEst"),
+    VIRTUAL: tuple(VIRTUAL_SIGNALS),
+    HEALTH: ("LoopOverruns", "WorstExecTime", "RxErrorFrames", "RxTimeouts"),
+    RX_ERRORS: ("RxBadDlc", "RxBadCrc", "RxCounterErrors", "RxUnknownIds"),
+})
 
 
 class OutputEncoder:
@@ -58,9 +76,7 @@ class OutputEncoder:
     """
 
     def __init__(self, codec: Codec, receiver: InputReceiver) -> None:
-        for name in OUTPUT_MESSAGES:
-            if name not in codec:
-                raise ConfigError(f"required message '{name}' is missing", codec.source)
+        codec.require(OUTPUT_REQUIREMENTS)
         self.codec = codec
         self.receiver = receiver
         self.nan_frames = 0
@@ -68,26 +84,12 @@ class OutputEncoder:
         self._protectors = {name: E2EProtector(message)
                             for name, message in self._messages.items() if message.protected}
         status = self._messages[STATUS]
-        self._checked(status, [signal for signal, *_ in FAULT_SIGNALS.values()]
-                      + ["ObserverStatus", "NotIsolableMask"])
         self._flag_names = {name: tuple(f"{name}{suffix}" for suffix in FLAG_SUFFIXES)
                             for name in receiver.messages
                             if all(f"{name}{s}" in status.names for s in FLAG_SUFFIXES)}
         self._magnitude_index = {}
         for fault, (_, signal, message, _) in FAULT_SIGNALS.items():
-            self._checked(self._messages[message], [signal])
             self._magnitude_index[fault] = (message, self._messages[message].index(signal))
-        self._checked(self._messages[HEALTH],
-                      ["LoopOverruns", "WorstExecTime", "RxErrorFrames", "RxTimeouts"])
-        self._checked(self._messages[RX_ERRORS],
-                      ["RxBadDlc", "RxBadCrc", "RxCounterErrors", "RxUnknownIds"])
-
-    def _checked(self, message: MessageCodec, signals: list[str]) -> list[str]:
-        missing = [name for name in signals if name not in message.names]
-        if missing:
-            raise ConfigError(f"message '{message.name}': required signal '{missing[0]}' is "
-                              f"missing", self.codec.source)
-        return signals
 
     def encode(self, outputs: EcuOutputs, overruns: int, worst_exec_s: float
                ) -> list[tuple[int, bytes]]:
@@ -102,6 +104,7 @@ class OutputEncoder:
                 self.nan_frames += 1
                 continue
             frames.append((self._messages[name].frame_id, self._protectors[name].protect(values)))
+        frames.append(self._virtual(outputs.virtual))
         counters = self.receiver.counters
         health = self._messages[HEALTH]
         frames.append((health.frame_id, health.encode(health.from_dict({
@@ -112,6 +115,13 @@ class OutputEncoder:
             "RxBadDlc": counters.bad_dlc, "RxBadCrc": counters.bad_crc,
             "RxCounterErrors": counters.counter_errors, "RxUnknownIds": counters.unknown_ids}))))
         return frames
+
+    def _virtual(self, virtual: VirtualSensors) -> tuple[int, bytes]:
+        message = self._messages[VIRTUAL]
+        values = {signal: getattr(virtual, field) for signal, field in VIRTUAL_SIGNALS.items()}
+        values = {name: int(value) if isinstance(value, (bool, int)) else value
+                  for name, value in values.items()}
+        return message.frame_id, self._protectors[VIRTUAL].protect(message.from_dict(values))
 
     def _status(self, outputs: EcuOutputs) -> tuple[int, bytes]:
         status = self._messages[STATUS]

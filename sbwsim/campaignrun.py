@@ -32,6 +32,7 @@ from plant.scenario import parse_scenario
 from sbwsim.campaignspec import RunSpec, batches, canonical_json
 from sbwsim.campaignstore import CampaignStore, partition_name, row_of
 from sbwsim.lockstep import Trace, run_lockstep
+from sbwsim.virtualsensors import virtual_sensor_metrics
 
 #: Retries of a batch whose task raised (a dead worker is rescheduled by the scheduler besides).
 RETRIES = 2
@@ -55,7 +56,8 @@ def run_one(body: dict) -> dict:
     """Run one spec ``body`` (see :class:`~sbwsim.campaignspec.RunSpec`); return its record.
 
     The record: ``scenario`` (name), ``source``, ``period_s``, ``seed``, ``noise`` (any sensor
-    noise), ``metrics`` (:func:`ecu.metrics.score`) and ``confirmed_alone_s``.
+    noise), ``metrics`` (:func:`ecu.metrics.score`), ``confirmed_alone_s`` and
+    ``virtual_sensors`` (:func:`sbwsim.virtualsensors.virtual_sensor_metrics`).
     """
     scenario = parse_scenario(body["scenario"], body["source"])
     calibration = load_calibration()
@@ -66,7 +68,7 @@ def run_one(body: dict) -> dict:
     noise = any(dataclasses.astuple(trace.scenario.noise))
     return {"scenario": trace.scenario.name, "source": body["source"], "period_s": body["period_s"],
             "seed": body["seed"], "noise": noise, "metrics": trace.metrics(),
-            "confirmed_alone_s": confirmed_alone_s(trace)}
+            "confirmed_alone_s": confirmed_alone_s(trace), "virtual_sensors": virtual_sensor_metrics(trace)}
 
 
 def run_batch(batch: list[tuple[str, dict]]) -> list[tuple[str, str]]:

@@ -49,12 +49,14 @@ import numpy as np
 
 from plant.scenario import SCENARIO_DIR, list_scenarios, load_scenario
 from sbwbus.errors import ConfigError
+from sbwbus.shell import positive_int, positive_seconds
 from sbwsim.campaigncluster import campaign_client
 from sbwsim.campaignrun import Progress, confirmed_alone_s, execute, fair_batch_size
 from sbwsim.campaignspec import (Campaign, RunSpec, Target, expand, load_campaign, run_body, run_id,
                                  scenario_table, specs_digest)
 from sbwsim.campaignstore import CampaignStore
-from sbwsim.cli import OneLineParser, check_period, name_list, period_list, period_value, positive_int
+from sbwsim.cli import OneLineParser, check_period, name_list, period_list
+from sbwsim.virtualsensors import format_virtual, summarize_virtual
 
 #: The shipped campaign file of the suite: scenarios (with their -clean twins), seeds, periods,
 #: ``[quick]`` and the ``[[target]]`` table.
@@ -222,15 +224,15 @@ def format_table(rows: list[dict]) -> str:
         never = "never" if r["fault"] else "-"
         clear_never = "never" if r.get("clear_measured") else "-"
 
-        def new(key: str, text) -> str:
+        def new(key: str, text, r: dict = r) -> str:
             return text(r[key]) if key in r else "n/a"
 
         lines.append((r["scenario"], f"{r['period_s'] * 1000:g}ms", "yes" if r["noise"] else "no",
                       r["fault"] or "-", _cell(r["detection_median"], missing=never),
                       _cell(r["detection_p90"], missing=never), f"{r['isolated']}/{r['injections']}",
                       _cell(r["isolation_median"], missing=never),
-                      new("isolation_p90", lambda v: _cell(v, missing=never)),
-                      new("clear_p90", lambda v: _cell(v, missing=clear_never)),
+                      new("isolation_p90", lambda v, never=never: _cell(v, missing=never)),
+                      new("clear_p90", lambda v, never=clear_never: _cell(v, missing=never)),
                       new("max_cycles", _count), new("stale", _count),
                       _cell(r["rmse_median"], 100, 1), _cell(r["rmse_p90"], 100, 1),
                       f"{r['false_alarms_per_min']:.2f}", new("non_ok_episodes_per_min", lambda v: f"{v:.2f}"),
@@ -440,7 +442,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f"fault-free drives at {', '.join(f'{v:g}' for v in SWEEP_SPEEDS)} m/s x "
                             f"{2 ** len(SWEEP_PARAMETERS)} sign patterns of +-{SWEEP_FRACTION * 100:g} %% on "
                             f"{', '.join(SWEEP_PARAMETERS)} x seeds; target: 0 confirmed, 0 non-ok episodes")
-    sweep.add_argument("--sweep-duration", type=period_value, metavar="S",
+    sweep.add_argument("--sweep-duration", type=positive_seconds, metavar="S",
                        help=f"duration of each sweep run [s] (default {SWEEP_DURATION_S:g})")
     sweep.add_argument("--sweep-seeds", type=positive_int, metavar="N",
                        help=f"sweep seeds 1..N (default {SWEEP_SEEDS})")
@@ -555,11 +557,15 @@ def main(argv: list[str] | None = None) -> int:
     rows = summarize(records)
     results = evaluate(TARGETS, rows)
     print(format_table(rows), "", *map(format_verdict, results), sep="\n")
+    virtual = summarize_virtual(records)
+    if virtual:
+        print("", "virtual sensors (EcuVirtualSensors) against the plant's truth, rms:", format_virtual(virtual),
+              sep="\n")
     print(f"\n{verdict_counts(results)}; {len(records)} runs in {wall:.1f} s with {args.jobs} jobs -> {json_path}")
     document = {"command": shlex.join(["sbw-quality", *argv]), "git_commit": git_commit(), "machine": _machine(),
                 "wall_time_s": round(wall, 3), "jobs": args.jobs, "seeds": list(range(1, seeds + 1)),
                 "periods_s": list(periods), "scenarios": sources, "summary": rows, "targets": results,
-                "runs": records}
+                "virtual_sensors": virtual, "runs": records}
     return 0 if _write_json(json_path, document) else 2
 
 

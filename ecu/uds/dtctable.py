@@ -2,7 +2,7 @@
 :data:`~ecu.uds.dids.DID_TABLE` (never typed by hand).
 
 ``python -m ecu.uds.dtctable`` prints both; ``--update README.md`` rewrites them between their
-markers.  ``tests/test_uds_readme.py`` checks that the README holds exactly this output.
+markers.  ``tests/contract/test_uds_layout.py`` checks that the README holds exactly this output.
 """
 
 from __future__ import annotations

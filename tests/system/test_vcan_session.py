@@ -18,7 +18,7 @@ the same time (the two vCPUs run both start-ups side by side)::
   test: its frames there prove the channel came from the file;
 - crafted frames, before the plant starts: the test's frames are the only non-ECU frames on
   vcan0 (checked in the capture), so every counter has an exact expected value after each
-  step, as the component tests (``tests/test_app_ecu_rx.py``) predict.  E2E frames are built on
+  step, as the component tests (``tests/component/test_app_ecu_rx.py``) predict.  E2E frames are built on
   the host (CRC with :func:`sbwbus.e2e.e2e_crc`, counter in the low nibble of byte 1) and
   cross-checked with cantools;  the repeated counter is one ``cangen -n 2`` (two identical
   frames back to back from one process: no race with the input timeout);
@@ -58,8 +58,8 @@ CANRC_DURATION_S = 3.0
 CANRC_ARGV = ["sbw-ecu", "--duration", f"{CANRC_DURATION_S:g}"]
 PLANT_ARGV = ["sbw-plant", "--channel", "vcan0", "--scenario", "no-fault-60s",
               "--duration", "900"]
-ECU_IDS = {message(name).frame_id for name in ("EcuFaultStatus", "EcuSensorFault",
-                                                "EcuParamFault", "EcuHealth", "EcuRxErrors")}
+ECU_IDS = {message(name).frame_id for name in ("EcuFaultStatus", "EcuSensorFault", "EcuParamFault",
+                                                "EcuVirtualSensors", "EcuHealth", "EcuRxErrors")}
 #: Random IDs, lengths and data as fast as possible; 20000 frames take ~1-2 s in the guest.
 RANDOM_FLOOD = ["cangen", "vcan0", "-g", "0", "-I", "r", "-L", "r", "-D", "r", "-n", "20000"]
 #: Random data on the yaw-rate ID; killed once the ECU flags it (-n: hard bound ~20 s).
