@@ -174,7 +174,6 @@ def table(result: dict) -> str:
 def estimate(result: dict, runs: float = 1e6) -> list[str]:
     """Wall-time estimates for ``runs`` runs of this kind from the measured steady-state rates."""
     per_core = result["rate_1"]
-    per_task = result["overhead_2_s"]
     lines = []
     for cores, where in ((2, "this machine (2 workers)"), (64, "one 64-core node"), (512, "8 nodes x 64 cores")):
         efficiency = result["efficiency_2"] if cores == 2 else min(result["efficiency_2"], 0.95)

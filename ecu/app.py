@@ -37,7 +37,7 @@ from ecu.fdi.core import EcuCore, EcuInputs, EcuOutputs
 from ecu.frames import OutputEncoder
 from ecu.inputs import InputReceiver, RxConfig
 from ecu.uds.services import ResetType
-from sbwbus.bus import FrameSender
+from sbwbus.bus import FrameSender, send_nonblocking
 from sbwbus.codec import Codec
 from sbwbus.errors import ConfigError
 from sbwbus.runner import LoopStats

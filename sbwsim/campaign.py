@@ -59,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--resume", action="store_true", help="skip the runs DIR already holds")
     parser.add_argument("--quick", action="store_true", help="the campaign's [quick] variant")
     parser.add_argument("--batch-size", type=positive_int, metavar="N", help="runs per task (default: the file's)")
-    parser.add_argument("--dashboard", action="store_true", help=f"serve the local cluster's dashboard on 127.0.0.1")
+    parser.add_argument("--dashboard", action="store_true", help="serve the local cluster's dashboard on 127.0.0.1")
     parser.add_argument("--no-report", dest="report", action="store_false", help="skip DIR/report")
     return parser
 

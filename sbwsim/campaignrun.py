@@ -140,6 +140,12 @@ def execute(specs: list[RunSpec], store: CampaignStore, batch_size: int, client=
 
     Parameters
     ----------
+    specs : list of RunSpec
+        The expanded campaign.
+    store : CampaignStore
+        Where finished batches are (and are written).
+    batch_size : int
+        Runs per task.
     client : distributed.Client, optional
         Where to run; None runs every batch in this process (same code, same results).
     progress : callable, optional

@@ -71,6 +71,7 @@ def quantile_ci(values: list[float], q: float, seed: int, resamples: int = BOOTS
 
 
 def proportion(successes: int, trials: int) -> dict | None:
+    """``successes / trials`` with its Wilson interval (:func:`wilson`); None without trials."""
     interval = wilson(successes, trials)
     if interval is None:
         return None

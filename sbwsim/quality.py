@@ -51,7 +51,7 @@ from plant.scenario import SCENARIO_DIR, list_scenarios, load_scenario
 from sbwbus.errors import ConfigError
 from sbwbus.shell import positive_int, positive_seconds
 from sbwsim.campaigncluster import campaign_client
-from sbwsim.campaignrun import Progress, confirmed_alone_s, execute, fair_batch_size
+from sbwsim.campaignrun import Progress, execute, fair_batch_size
 from sbwsim.campaignspec import (Campaign, RunSpec, Target, expand, load_campaign, run_body, run_id,
                                  scenario_table, specs_digest)
 from sbwsim.campaignstore import CampaignStore

@@ -40,7 +40,7 @@ from ecu.udstransport import DrainTransport
 from plant.app import PlantApp, plant_requirements
 from plant.scenario import load_scenario
 from plant.simulator import PlantSimulator
-from sbwbus.clock import FakeClock, MonotonicClock
+from sbwbus.clock import MonotonicClock
 from sbwbus.codec import load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH
 from sbwbus.runner import LoopStats, PeriodicRunner

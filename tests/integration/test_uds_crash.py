@@ -45,7 +45,7 @@ def test_kill_9_during_status_changes_then_restart_keeps_the_memory(tmp_path):
             start = nvm.read_bytes() if nvm.exists() else b""
             seen: set[bytes] = set()
 
-            def rewritten() -> bool:
+            def rewritten(start=start, seen=seen, process=process) -> bool:
                 if nvm.exists():
                     data = nvm.read_bytes()
                     if data != start:

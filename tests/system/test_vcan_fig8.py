@@ -547,7 +547,7 @@ def player_start_delay(vm: VcanVirtualMachine, capture: Capture) -> float:
             capture.refresh()
             return [f for f in capture.frames if f.arbitration_id == frame_id]
 
-        wait_for(lambda: len(calibration_frames()) > run, timeout=60,
+        wait_for(lambda run=run: len(calibration_frames()) > run, timeout=60,
                  what="the calibration frame in the capture")
         frame = calibration_frames()[run]
         delays.append(frame.timestamp - due)
