@@ -37,7 +37,7 @@ from ecu.calibration import load_calibration
 from ecu.fdi.core import EcuCore
 from ecu.fdi.model import FAULT_NAMES
 from sbwsim.lockstep import Trace
-from sbwsim.quality import confirmed_alone_s
+from sbwsim.campaignrun import confirmed_alone_s
 
 BASELINES = MappingProxyType({"paper-eq22": PaperEq22, "kalman-chi2": KalmanChi2,
                               "augmented-kf": AugmentedKalman})

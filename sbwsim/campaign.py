@@ -28,12 +28,13 @@ from pathlib import Path
 from distributed import KilledWorker
 
 from sbwbus.errors import ConfigError
+from sbwbus.shell import positive_int
 from sbwsim.campaigncluster import ClusterError, campaign_client, check_scheduler_address, describe
 from sbwsim.campaignreport import write_report
 from sbwsim.campaignrun import Progress, execute
 from sbwsim.campaignspec import Campaign, RunSpec, expand, load_campaign, specs_digest
 from sbwsim.campaignstore import CampaignStore
-from sbwsim.cli import OneLineParser, check_period, positive_int
+from sbwsim.cli import OneLineParser, check_period
 
 
 def worker_count(text: str) -> int:

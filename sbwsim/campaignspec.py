@@ -89,7 +89,7 @@ from ecu.fdi.model import FAULT_NAMES
 from plant.faults import FAULT_SHAPES, FAULT_TARGETS, SHAPE_KEYS
 from plant.params import display_path
 from plant.scenario import SCENARIO_DIR, list_scenarios, parse_scenario
-from plant.schema import MISSING, Table, sub_table
+from sbwbus.schema import MISSING, Table, sub_table
 from sbwbus.errors import ConfigError
 
 _CAMPAIGN_KEYS = ("name", "description", "seed", "replicates", "periods_s", "batch_size")
