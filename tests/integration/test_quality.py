@@ -14,7 +14,7 @@ import pytest
 from ecu.fdi.model import FAULT_NAMES
 from ecu.fdi.monitor import FaultState
 from plant.scenario import list_scenarios, load_scenario
-from sbwsim import quality
+from sbwsim import campaignrun, quality
 from sbwsim.lockstep import Trace
 
 SCENARIO = """\
@@ -273,7 +273,7 @@ def test_confirmed_alone(tmp_path):
     zeros = {name: np.zeros(200) for name in FAULT_NAMES}
     trace = Trace(scenario, 0.01, time_s, np.zeros((200, 4)), np.zeros((200, 4)), zeros, zeros, states,
                   [()] * 200)
-    alone = quality.confirmed_alone_s(trace)
+    alone = campaignrun.confirmed_alone_s(trace)
     assert alone == {"yaw_rate_sensor": pytest.approx(0.1), "damping": pytest.approx(0.1)}
 
 

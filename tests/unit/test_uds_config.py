@@ -129,8 +129,8 @@ def test_no_uds_sends_only_the_cyclic_frames_and_writes_nothing(tmp_path, monkey
     channel = f"test-uds-cli-{uuid.uuid4().hex}"
     with can.Bus(interface="virtual", channel=channel) as tester:
         assert main(["-i", "virtual", "-c", channel, "--duration", "0.03", "--no-uds"], clock=FakeClock()) == 0
-        frames = {tester.recv(timeout=0).arbitration_id for _ in range(15)}
-    assert frames == {0x200, 0x201, 0x202, 0x210, 0x211}
+        frames = {tester.recv(timeout=0).arbitration_id for _ in range(18)}   # 3 ticks x 6 messages
+    assert frames == {0x200, 0x201, 0x202, 0x203, 0x210, 0x211}
     assert not (tmp_path / "sbw-fdi").exists()
     assert run_ecu() == 0
     assert (tmp_path / "sbw-fdi" / "nvm.bin").is_file()        # the default path
