@@ -77,8 +77,8 @@ class CompiledFaultDiagnosis(FaultDiagnosis):
         g = self._grid_arrays
         bank.challengers_armed = self.detected             # rows a coasted period predicts
         best = dk.diagnosis_step(
-            bank.mean, bank.cov, bank.gain_mask, bank._q, bank.hypothesis_of, bank.loglik, bank.innovation,
-            bank.info_gain, bank.fault_mask, bank._onset, g[0], g[1], g[2], g[3], i, w, float(torque_n_m),
+            bank.mean_t, bank.cov_t, bank.gain_mask_t, bank._q, bank.hypothesis_of, bank.loglik, bank.innovation_t,
+            bank.info_gain_t, bank.fault_mask, bank._onset, g[0], g[1], g[2], g[3], i, w, float(torque_n_m),
             float(bank.friction_n_m), float(bank.friction_band_rad_per_s), np.ascontiguousarray(y, dtype=float),
             bank._r_diag, self.scores, self.onset, self._fs, self._ist, self._baseline_mean, self._baseline_cov,
             self._faults, self._subset, self._fault_state, self._roles, ill, self._cf, self._states,

@@ -1,8 +1,9 @@
 """The decision rules of :class:`~ecu.fdi.diagnosis.FaultDiagnosis`, compiled (numba).
 
 :func:`diagnosis_step` is one period of the readable Python implementation (its test oracle:
-identical verdicts over whole scenarios), on the filter bank's arrays and a few state arrays, so
-that one period is one call.  The helpers are inlined into it at numba's IR level
+identical verdicts over whole scenarios), on the filter bank's arrays (in the kernels'
+structure-of-arrays layout, filter index last: ``mean[k, row]``, ``cov[a, b, row]``, see
+:mod:`ecu.fdi.kernel`) and a few state arrays, so that one period is one call.  The helpers are inlined into it at numba's IR level
 (``inline="always"``): one compiled function instead of fifteen cuts the first-use compile time
 by about a quarter (numba spends ~1 s per separately compiled function on this host).  The rules and their formulas are documented in
 :mod:`ecu.fdi.diagnosis` and :mod:`ecu.fdi.decision`; the comments name the Python method each
@@ -51,10 +52,10 @@ _NULL = 0
 
 @numba.njit(cache=True, inline="always")
 def _copy(mean, cov, destination, source):
-    for a in range(mean.shape[1]):
-        mean[destination, a] = mean[source, a]
-        for b in range(mean.shape[1]):
-            cov[destination, a, b] = cov[source, a, b]
+    for a in range(mean.shape[0]):
+        mean[a, destination] = mean[a, source]
+        for b in range(mean.shape[0]):
+            cov[a, b, destination] = cov[a, b, source]
 
 
 @numba.njit(cache=True, inline="always")
@@ -85,7 +86,7 @@ def _hidden(cov, faults, fault_state, cf, superset, subset):
             continue
         k = fault_state[n]
         g_min = cf[MIN_FAULT + n]
-        variance = cov[row, k, k]
+        variance = cov[k, k, row]
         if not variance > 0.0 or 0.5 * g_min * g_min / variance < cf[EXCLUDE]:
             return True
     return False
@@ -145,8 +146,8 @@ def _start_verdict(j, fs, ist, cov, onset, onset_prior, faults, fault_state, cf)
     for i in range(2):
         n = 2 + i                                             # cornering stiffness, damping
         k = fault_state[n]
-        variance = cov[row, k, k]
-        prior = onset_prior[j, k] + cov[_NULL, k, k]
+        variance = cov[k, k, row]
+        prior = onset_prior[j, k] + cov[k, k, _NULL]
         if faults[j, n] and variance > 0.0:
             fs[INFO_RATE + i] = max(1.0 / variance - 1.0 / prior, 0.0) / elapsed
 
@@ -222,9 +223,9 @@ def _confirmed(mean, info_gain, baseline_mean, fs, ist, faults, fault_state, cf,
         k = fault_state[n]
         if n >= 2:                                            # multiplicative: relative since onset
             i = n - 2
-            base = baseline_mean[k] if ist[HAS_BASELINE] else mean[_NULL, k]
-            theta = mean[row, k] - base
-            gain = info_gain[row, k]
+            base = baseline_mean[k] if ist[HAS_BASELINE] else mean[k, _NULL]
+            theta = mean[k, row] - base
+            gain = info_gain[k, row]
             fs[INFO_RATE + i] += cf[A_RATE] * (gain / cf[PERIOD] - fs[INFO_RATE + i])
             size = max(abs(theta), cf[MIN_FAULT + n])
             separation = 0.5 * size * size * fs[INFO_RATE + i] * cf[HORIZON]
@@ -238,7 +239,7 @@ def _confirmed(mean, info_gain, baseline_mean, fs, ist, faults, fault_state, cf,
                 continue
             fs[HELD + n] = theta * cf[NOMINAL + i]
         else:
-            fs[HELD + n] = mean[row, k]
+            fs[HELD + n] = mean[k, row]
         states[n] = CONFIRMED
         magnitudes[n] = fs[HELD + n]
 
@@ -248,30 +249,30 @@ def _seed_end(mean, cov, hypothesis_of, fault_mask, baseline_mean, ist, roles, r
     """FaultDiagnosis._seed_end: end_fresh := the reference's faults gone, end_hold_fresh := held."""
     source = reference
     row = roles[R_END_FRESH]                                  # FilterBank.seed_end
-    for a in range(mean.shape[1]):
-        mean[row, a] = mean[source, a]
-        for b in range(mean.shape[1]):
-            cov[row, a, b] = cov[_NULL, a, b]
-    for k in range(mean.shape[1]):
+    for a in range(mean.shape[0]):
+        mean[a, row] = mean[a, source]
+        for b in range(mean.shape[0]):
+            cov[a, b, row] = cov[a, b, _NULL]
+    for k in range(mean.shape[0]):
         if fault_mask[reference, k]:
             if k >= 9:
-                mean[row, k] = 0.0
+                mean[k, row] = 0.0
             else:
-                mean[row, k] = baseline_mean[k] if ist[HAS_BASELINE] else mean[_NULL, k]
+                mean[k, row] = baseline_mean[k] if ist[HAS_BASELINE] else mean[k, _NULL]
     _seed_hold(mean, cov, hypothesis_of, fault_mask, source, reference, roles[R_END_HOLD_FRESH])
 
 
 @numba.njit(cache=True, inline="always")
 def _seed_hold(mean, cov, hypothesis_of, fault_mask, source, verdict, row):
     """FilterBank.seed_hold for one row."""
-    for a in range(mean.shape[1]):
-        mean[row, a] = mean[source, a]
-        for b in range(mean.shape[1]):
-            cov[row, a, b] = cov[_NULL, a, b]
+    for a in range(mean.shape[0]):
+        mean[a, row] = mean[a, source]
+        for b in range(mean.shape[0]):
+            cov[a, b, row] = cov[a, b, _NULL]
     hypothesis_of[row] = verdict
-    for k in range(mean.shape[1]):
+    for k in range(mean.shape[0]):
         if fault_mask[verdict, k]:
-            cov[row, k, k] = cov[source, k, k]
+            cov[k, k, row] = cov[k, k, source]
 
 
 @numba.njit(cache=True, inline="always")
@@ -279,8 +280,8 @@ def _seed_relevel(mean, cov, hypothesis_of, onset_prior, source, verdict, row):
     """FilterBank.seed_relevel for one row."""
     _copy(mean, cov, row, source)
     hypothesis_of[row] = verdict
-    for k in range(mean.shape[1]):
-        cov[row, k, k] += onset_prior[verdict, k]
+    for k in range(mean.shape[0]):
+        cov[k, k, row] += onset_prior[verdict, k]
 
 
 @numba.njit(cache=True)
@@ -292,7 +293,7 @@ def diagnosis_step(mean, cov, gain_mask, q, hypothesis_of, loglik, innovation, i
 
     ``candidates`` are the ``NOT_ISOLABLE`` states; ``detected`` is ``ist[DETECTED]``."""
     h = roles[R_H]
-    n_state = mean.shape[1]
+    n_state = mean.shape[0]
     # the no-fault filter learns the nuisance only while nothing is suspected
     top = scores[1]
     for j in range(2, h):
@@ -301,25 +302,25 @@ def diagnosis_step(mean, cov, gain_mask, q, hypothesis_of, loglik, innovation, i
     frozen = ist[DETECTED] == 1 or top >= 0.5 * cf[ISOLATE]
     if frozen and not ist[HAS_BASELINE]:
         for a in range(n_state):
-            baseline_mean[a] = mean[_NULL, a]
+            baseline_mean[a] = mean[a, _NULL]
             for b in range(n_state):
-                baseline_cov[a, b] = cov[_NULL, a, b]
+                baseline_cov[a, b] = cov[a, b, _NULL]
         ist[HAS_BASELINE] = 1
     elif not frozen:
         ist[HAS_BASELINE] = 0
     for a in range(4, 9):
-        gain_mask[_NULL, a] = 0.0 if frozen else 1.0
+        gain_mask[a, _NULL] = 0.0 if frozen else 1.0
         for r in (R_END, R_END_FRESH, R_END_HOLD, R_END_HOLD_FRESH, R_RELEVEL_HOLD, R_RELEVEL_HOLD_FRESH):
-            gain_mask[roles[r], a] = 0.0
+            gain_mask[a, roles[r]] = 0.0
     verdict = ist[VERDICT]
     if verdict:                                              # the hold filters learn the magnitudes
         for r in (R_END_HOLD, R_END_HOLD_FRESH, R_RELEVEL_HOLD, R_RELEVEL_HOLD_FRESH):
             row = roles[r]
             for a in range(n_state):
                 if fault_mask[verdict, a]:
-                    gain_mask[row, a] = 1.0
+                    gain_mask[a, row] = 1.0
             hypothesis_of[row] = verdict
-    rows = mean.shape[0] if ist[DETECTED] else roles[R_END]
+    rows = mean.shape[1] if ist[DETECTED] else roles[R_END]
     update = rows > 0                  # a plain bool (a literal True would compile a second bank_step)
     kernel.bank_step(mean, cov, gain_mask, q, hypothesis_of, rows, grid_phi, grid_gamma, grid_d_phi,
                      grid_d_gamma, i, w, torque, friction, band, cf[PERIOD], y, r_diag, loglik, innovation,
@@ -345,14 +346,15 @@ def diagnosis_step(mean, cov, gain_mask, q, hypothesis_of, loglik, innovation, i
     if ist[DETECTED]:
         _decide(best, ill, mean, cov, hypothesis_of, loglik, info_gain, onset_prior, scores, onset, fs, ist,
                 baseline_mean, faults, subset, fault_state, roles, cf, states, magnitudes)
-    # FilterBank.seed_fresh
-    for j in range(1, h):
-        row = h - 1 + j
-        for a in range(n_state):
-            mean[row, a] = mean[_NULL, a]
-            for b in range(n_state):
-                cov[row, a, b] = cov[_NULL, a, b]
-            cov[row, a, a] += onset_prior[j, a]
+    # FilterBank.seed_fresh (fresh filter h - 1 + j := no fault + the onset prior of hypothesis j)
+    for a in range(n_state):
+        for j in range(1, h):
+            mean[a, h - 1 + j] = mean[a, _NULL]
+        for b in range(n_state):
+            for j in range(1, h):
+                cov[a, b, h - 1 + j] = cov[a, b, _NULL]
+        for j in range(1, h):
+            cov[a, a, h - 1 + j] += onset_prior[j, a]
     if ist[DETECTED]:
         reference = ist[VERDICT] if ist[VERDICT] else best
         _seed_end(mean, cov, hypothesis_of, fault_mask, baseline_mean, ist, roles, reference)

@@ -2,15 +2,28 @@
 
 One call per period does the numerical work of the filter bank (:mod:`ecu.fdi.bank` gives the
 model and the numpy implementation, kept as the test oracle) and of the sliding mode observer
-(:mod:`ecu.fdi.observer`).  The structure of the 13-state filters is used instead of dense
-13 x 13 products:
+(:mod:`ecu.fdi.observer`).
 
-* the Jacobian ``F`` of one period is the identity except the vehicle rows ``0..3`` (``A`` on
-  the state, the sensitivities ``S`` on the parameters) and ``f+ = f + T f'`` (rows 9, 10);
+Layout: *structure of arrays*, the filter index last -- ``mean (13, F)``, ``cov (13, 13, F)``,
+``gain_mask (13, F)``, ``innovation (4, F)``, ``info_gain (13, F)`` -- so that every innermost
+loop runs over the filters with unit stride and LLVM vectorises it across filters (SSE2 on a
+``generic`` CPU, AVX2/AVX-512 where present; no intrinsics, the layout alone).  Every filter is
+stepped on all 13 states: a state without variance (a sensor fault absent from the filter's
+hypothesis) has exactly zero rows and columns, which every product below keeps exactly zero.
+
+The structure of the 13-state filters is used instead of dense 13 x 13 products:
+
+* the Jacobian ``F`` of one period is the identity except the vehicle rows ``0..3``
+  (``J = [A, S]`` on the state and the parameters) and ``f+ = f + T f'`` (rows 9, 10);
+* ``P`` is symmetric: the time update writes the upper triangle ``r <= c`` only, the measurement
+  update reads and writes it, and the lower triangle is mirrored once at the end;
 * the measurement map ``H`` selects ``x`` and adds ``f`` to ``y_gamma`` and ``y_delta``, so
   ``P H^T`` is four (sums of) columns of ``P``;
-* the Joseph update ``(I - K H) P (I - K H)^T + K R K^T`` is expanded exactly (any ``K``, also
-  the consider-masked one) into ``P - K (P H^T)^T - (P H^T) K^T + K S K^T``.
+* ``S = L D L^T`` (unit lower ``L``): ``ln det S = ln(d_0 d_1 d_2 d_3)``, ``S^-1 = L^-T D^-1 L^-1``;
+* the Joseph update ``(I - K H) P (I - K H)^T + K R K^T`` with the consider-masked gain
+  ``K = M Z``, ``Z = P H^T S^-1``, ``M = diag(m)``, is exactly
+  ``P - M W - W M + M W M`` with ``W = Z (P H^T)^T = P H^T S^-1 H P`` (since ``Z S Z^T = W``):
+  ``P+_rc = P-_rc + (m_r m_c - m_r - m_c) W_rc``, symmetric by construction.
 
 First use compiles the kernels (a few seconds) and writes them to numba's on-disk cache
 (``__pycache__`` next to this file, or ``NUMBA_CACHE_DIR``); later processes load them in
@@ -27,6 +40,12 @@ import numpy as np
 N_STATE = 13
 _LOG_2PI = math.log(2.0 * math.pi)
 _FAST = {"reassoc", "contract"}
+# rows of the per-filter scalar scratch of the measurement update
+_S = 0          # S = H P- H^T + R, upper triangle row by row: 00 01 02 03 11 12 13 22 23 33
+_SINV = 10      # S^-1, all 16 entries, row-major
+_DET = 26       # det S
+_MAHALANOBIS = 27
+_SCALARS = 28
 
 
 @numba.njit(cache=True, fastmath=_FAST, error_model="numpy")
@@ -47,178 +66,197 @@ def interpolate(grid_phi, grid_gamma, grid_d_phi, grid_d_gamma, i, w, phi, gamma
                 d_gamma[p, a, b] = v * grid_d_gamma[i, p, a, b] + w * grid_d_gamma[j, p, a, b]
 
 
-@numba.njit(cache=True, fastmath=_FAST, error_model="numpy")
-def _predict_row(s, c, q, phi, gamma, d_phi, d_gamma, torque, friction, band, period, m, jac, sens, x_new, act):
-    """Time update of one filter in place: ``s- = f(s)``, ``P- = F P F^T + Q``.
+@numba.njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
+def _predict(mean, cov, q, hypothesis_of, n, phi, gamma, d_phi, d_gamma, torque, friction, band, period, jac, g,
+             x_new):
+    """Time update of filters ``0 .. n-1``: ``s- = f(s)``, upper triangle of ``P- = F P F^T + Q``.
 
-    ``m`` (13, 13), ``jac`` (4, 9), ``sens`` (4, 5), ``x_new`` (4,) and ``act`` (13,) are scratch arrays."""
-    u0 = torque                                              # u = [tau_s, F_c tanh(dd_hat / band)]
-    u1 = friction * math.tanh(s[3] / band)
+    ``jac (4, 9, F)``, ``g (4, 13, F)`` and ``x_new (5, F)`` are scratch (``x_new[4]`` holds the
+    friction input)."""
+    u1 = x_new[4]
+    for f in range(n):                                       # u = [tau_s, F_c tanh(dd_hat / band)]
+        u1[f] = friction * math.tanh(mean[3, f] / band)
     for a in range(4):
-        for i in range(5):                                   # S_i = dPhi_i x_hat + dGamma_i u
-            acc = d_gamma[i, a, 0] * u0 + d_gamma[i, a, 1] * u1
-            for b in range(4):
-                acc += d_phi[i, a, b] * s[b]
-            sens[a, i] = acc
+        for p in range(5):                                   # S_i = dPhi_i x_hat + dGamma_i u
+            c0, c1, c2, c3 = d_phi[p, a, 0], d_phi[p, a, 1], d_phi[p, a, 2], d_phi[p, a, 3]
+            g0, g1 = d_gamma[p, a, 0] * torque, d_gamma[p, a, 1]
+            for f in range(n):
+                jac[a, 4 + p, f] = g0 + g1 * u1[f] + c0 * mean[0, f] + c1 * mean[1, f] + c2 * mean[2, f] \
+                    + c3 * mean[3, f]
         for b in range(4):                                   # A = Phi + sum_i p_i dPhi_i
-            acc = phi[a, b]
-            for i in range(5):
-                acc += s[4 + i] * d_phi[i, a, b]
-            jac[a, b] = acc
-        for i in range(5):
-            jac[a, 4 + i] = sens[a, i]
+            p0, e0, e1, e2, e3, e4 = phi[a, b], d_phi[0, a, b], d_phi[1, a, b], d_phi[2, a, b], d_phi[3, a, b], \
+                d_phi[4, a, b]
+            for f in range(n):
+                jac[a, b, f] = p0 + e0 * mean[4, f] + e1 * mean[5, f] + e2 * mean[6, f] + e3 * mean[7, f] \
+                    + e4 * mean[8, f]
     for a in range(4):                                       # x- = Phi x + Gamma u + sum_i p_i S_i
-        acc = gamma[a, 0] * u0 + gamma[a, 1] * u1
-        for b in range(4):
-            acc += phi[a, b] * s[b]
-        for i in range(5):
-            acc += sens[a, i] * s[4 + i]
-        x_new[a] = acc
-    # the states with any variance (a sensor fault absent from the filter's hypothesis has an
-    # exactly zero row and column, which every product below keeps zero): skip the others
-    na = 9
-    for k in (9, 10):
-        if c[k, k] != 0.0 or c[k + 2, k + 2] != 0.0 or q[k] != 0.0 or q[k + 2] != 0.0:
-            act[na] = k
-            act[na + 1] = k + 2
-            na += 2
-    # M = F P: vehicle rows from A and S, f rows from f + T f', the rest P's own rows
-    for ci in range(na):
-        col = act[ci]
-        for a in range(4):
-            acc = 0.0
-            for b in range(9):
-                acc += jac[a, b] * c[b, col]
-            m[a, col] = acc
-        for r in range(4, 9):
-            m[r, col] = c[r, col]
-        for ri in range(9, na, 2):
-            r = act[ri]
-            m[r, col] = c[r, col] + period * c[r + 2, col]
-            m[r + 2, col] = c[r + 2, col]
-    # P- = M F^T + Q (same structure on the columns)
-    for ri in range(na):
-        r = act[ri]
-        for a in range(4):
-            acc = 0.0
-            for b in range(9):
-                acc += m[r, b] * jac[a, b]
-            c[r, a] = acc
-        for k in range(4, 9):
-            c[r, k] = m[r, k]
-        for ki in range(9, na, 2):
-            k = act[ki]
-            c[r, k] = m[r, k] + period * m[r, k + 2]
-            c[r, k + 2] = m[r, k + 2]
-    for ki in range(na):
-        k = act[ki]
-        c[k, k] += q[k]
+        p0, p1, p2, p3 = phi[a, 0], phi[a, 1], phi[a, 2], phi[a, 3]
+        g0, g1 = gamma[a, 0] * torque, gamma[a, 1]
+        for f in range(n):
+            x_new[a, f] = g0 + g1 * u1[f] + p0 * mean[0, f] + p1 * mean[1, f] + p2 * mean[2, f] + p3 * mean[3, f] \
+                + jac[a, 4, f] * mean[4, f] + jac[a, 5, f] * mean[5, f] + jac[a, 6, f] * mean[6, f] \
+                + jac[a, 7, f] * mean[7, f] + jac[a, 8, f] * mean[8, f]
+    for a in range(4):                                       # G = J P[0:9, :]  (the vehicle rows of F P)
+        for c in range(N_STATE):
+            for f in range(n):
+                acc = 0.0
+                for b in range(9):
+                    acc += jac[a, b, f] * cov[b, c, f]
+                g[a, c, f] = acc
+    for a in range(4):                                       # P-_xx = G J^T (upper triangle)
+        for b in range(a, 4):
+            for f in range(n):
+                acc = 0.0
+                for k in range(9):
+                    acc += g[a, k, f] * jac[b, k, f]
+                cov[a, b, f] = acc
+        for k in range(4, 9):                                # P-_xp = G_p (p rows of F: identity)
+            for f in range(n):
+                cov[a, k, f] = g[a, k, f]
+        for f in range(n):                                   # P-_xf = G F_f^T
+            cov[a, 9, f] = g[a, 9, f] + period * g[a, 11, f]
+            cov[a, 10, f] = g[a, 10, f] + period * g[a, 12, f]
+            cov[a, 11, f] = g[a, 11, f]
+            cov[a, 12, f] = g[a, 12, f]
+    for r in range(4, 9):                                    # P-_pf = P_pf F_f^T  (P-_pp = P_pp)
+        for f in range(n):
+            cov[r, 9, f] += period * cov[r, 11, f]
+            cov[r, 10, f] += period * cov[r, 12, f]
+    for f in range(n):                                       # P-_ff = F_f P_ff F_f^T, f+ = f + T f'
+        p9_9, p9_10, p9_11, p9_12 = cov[9, 9, f], cov[9, 10, f], cov[9, 11, f], cov[9, 12, f]
+        p10_10, p10_11, p10_12 = cov[10, 10, f], cov[10, 11, f], cov[10, 12, f]
+        p11_11, p11_12, p12_12 = cov[11, 11, f], cov[11, 12, f], cov[12, 12, f]
+        cov[9, 9, f] = p9_9 + period * p9_11 + period * (p9_11 + period * p11_11)
+        cov[9, 10, f] = p9_10 + period * p9_12 + period * (p10_11 + period * p11_12)
+        cov[9, 11, f] = p9_11 + period * p11_11
+        cov[9, 12, f] = p9_12 + period * p11_12
+        cov[10, 10, f] = p10_10 + period * p10_12 + period * (p10_12 + period * p12_12)
+        cov[10, 11, f] = p10_11 + period * p11_12
+        cov[10, 12, f] = p10_12 + period * p12_12
+    for k in range(N_STATE):                                 # + Q of the filter's hypothesis
+        for f in range(n):
+            cov[k, k, f] += q[hypothesis_of[f], k]
     for a in range(4):
-        s[a] = x_new[a]
-    s[9] += period * s[11]                                   # f- = f + T f'
-    s[10] += period * s[12]
+        for f in range(n):
+            mean[a, f] = x_new[a, f]
+    for f in range(n):
+        mean[9, f] += period * mean[11, f]                   # f- = f + T f'
+        mean[10, f] += period * mean[12, f]
 
 
-@numba.njit(cache=True, fastmath=_FAST, error_model="numpy")
-def _update_row(s, c, gain_mask, y, r_diag, innovation, info_gain, pht, gain, ks, work, act):
-    """Measurement update of one filter in place; returns ``l = log N(nu; 0, S)``.
+@numba.njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
+def _update(mean, cov, gain_mask, n, y, r_diag, loglik, innovation, info_gain, pht, z, sc):
+    """Measurement update of filters ``0 .. n-1`` on the upper triangle of ``P-``; writes
+    ``loglik = log N(nu; 0, S)``, ``innovation = nu`` and ``info_gain``.
 
-    ``pht``, ``gain``, ``ks`` (13, 4), ``work`` (5, 4, 4) and ``act`` (13,) are scratch arrays."""
-    nu = work[0, 0]                                         # nu = y - (x- + M_s f-)
-    nu[0] = y[0] - s[0]
-    nu[1] = y[1] - s[1] - s[9]
-    nu[2] = y[2] - s[2] - s[10]
-    nu[3] = y[3] - s[3]
-    for r in range(N_STATE):                                 # P- H^T
-        pht[r, 0] = c[r, 0]
-        pht[r, 1] = c[r, 1] + c[r, 9]
-        pht[r, 2] = c[r, 2] + c[r, 10]
-        pht[r, 3] = c[r, 3]
-    sm = work[1]                                             # S = H P- H^T + R
-    for j in range(4):
-        sm[0, j] = pht[0, j]
-        sm[1, j] = pht[1, j] + pht[9, j]
-        sm[2, j] = pht[2, j] + pht[10, j]
-        sm[3, j] = pht[3, j]
-    for j in range(4):
-        sm[j, j] += r_diag[j]
-    # Cholesky S = L L^T (S symmetric positive definite), ln det S, S^-1
-    low = work[2]
-    for j in range(4):
-        acc = sm[j, j]
-        for k in range(j):
-            acc -= low[j, k] * low[j, k]
-        low[j, j] = math.sqrt(acc)
-        for i in range(j + 1, 4):
-            acc = 0.5 * (sm[i, j] + sm[j, i])
-            for k in range(j):
-                acc -= low[i, k] * low[j, k]
-            low[i, j] = acc / low[j, j]
-    logdet = 0.0
-    for j in range(4):
-        logdet += 2.0 * math.log(low[j, j])
-    inv_low = work[3]
-    for j in range(4):
-        inv_low[j, j] = 1.0 / low[j, j]
-        for i in range(j + 1, 4):
-            acc = 0.0
-            for k in range(j, i):
-                acc -= low[i, k] * inv_low[k, j]
-            inv_low[i, j] = acc / low[i, i]
-    s_inv = work[4]                                          # S^-1 = L^-T L^-1
-    for i in range(4):
+    ``pht``, ``z`` (13, 4, F) and ``sc`` (``_SCALARS``, F) are scratch."""
+    for f in range(n):                                       # nu = y - (x- + M_s f-)
+        innovation[0, f] = y[0] - mean[0, f]
+        innovation[1, f] = y[1] - mean[1, f] - mean[9, f]
+        innovation[2, f] = y[2] - mean[2, f] - mean[10, f]
+        innovation[3, f] = y[3] - mean[3, f]
+    for r in range(N_STATE):                                 # P- H^T (P- read on its upper triangle)
         for j in range(4):
-            acc = 0.0
-            for k in range(max(i, j), 4):
-                acc += inv_low[k, i] * inv_low[k, j]
-            s_inv[i, j] = acc
-    mahalanobis = 0.0                                        # nu^T S^-1 nu
-    for i in range(4):
+            a, b = min(r, j), max(r, j)
+            if j == 1 or j == 2:
+                d, e = min(r, j + 8), max(r, j + 8)
+                for f in range(n):
+                    pht[r, j, f] = cov[a, b, f] + cov[d, e, f]
+            else:
+                for f in range(n):
+                    pht[r, j, f] = cov[a, b, f]
+    r0, r1, r2, r3 = r_diag[0], r_diag[1], r_diag[2], r_diag[3]
+    for f in range(n):
+        # S = H P- H^T + R (upper triangle)
+        s00 = pht[0, 0, f] + r0
+        s01 = pht[0, 1, f]
+        s02 = pht[0, 2, f]
+        s03 = pht[0, 3, f]
+        s11 = pht[1, 1, f] + pht[9, 1, f] + r1
+        s12 = pht[1, 2, f] + pht[9, 2, f]
+        s13 = pht[1, 3, f] + pht[9, 3, f]
+        s22 = pht[2, 2, f] + pht[10, 2, f] + r2
+        s23 = pht[2, 3, f] + pht[10, 3, f]
+        s33 = pht[3, 3, f] + r3
+        # S = L D L^T, L unit lower triangular
+        d0 = s00
+        l10 = s01 / d0
+        l20 = s02 / d0
+        l30 = s03 / d0
+        d1 = s11 - l10 * l10 * d0
+        l21 = (s12 - l20 * l10 * d0) / d1
+        l31 = (s13 - l30 * l10 * d0) / d1
+        d2 = s22 - l20 * l20 * d0 - l21 * l21 * d1
+        l32 = (s23 - l30 * l20 * d0 - l31 * l21 * d1) / d2
+        d3 = s33 - l30 * l30 * d0 - l31 * l31 * d1 - l32 * l32 * d2
+        # M = L^-1 (unit lower triangular)
+        m10 = -l10
+        m21 = -l21
+        m32 = -l32
+        m20 = -(l20 + l21 * m10)
+        m31 = -(l31 + l32 * m21)
+        m30 = -(l30 + l31 * m10 + l32 * m20)
+        # S^-1 = M^T D^-1 M
+        e0, e1, e2, e3 = 1.0 / d0, 1.0 / d1, 1.0 / d2, 1.0 / d3
+        i33 = e3
+        i23 = m32 * e3
+        i22 = e2 + m32 * m32 * e3
+        i13 = m31 * e3
+        i12 = m21 * e2 + m31 * m32 * e3
+        i11 = e1 + m21 * m21 * e2 + m31 * m31 * e3
+        i03 = m30 * e3
+        i02 = m20 * e2 + m30 * m32 * e3
+        i01 = m10 * e1 + m20 * m21 * e2 + m30 * m31 * e3
+        i00 = e0 + m10 * m10 * e1 + m20 * m20 * e2 + m30 * m30 * e3
+        sc[_SINV + 0, f] = i00
+        sc[_SINV + 1, f] = i01
+        sc[_SINV + 2, f] = i02
+        sc[_SINV + 3, f] = i03
+        sc[_SINV + 4, f] = i01
+        sc[_SINV + 5, f] = i11
+        sc[_SINV + 6, f] = i12
+        sc[_SINV + 7, f] = i13
+        sc[_SINV + 8, f] = i02
+        sc[_SINV + 9, f] = i12
+        sc[_SINV + 10, f] = i22
+        sc[_SINV + 11, f] = i23
+        sc[_SINV + 12, f] = i03
+        sc[_SINV + 13, f] = i13
+        sc[_SINV + 14, f] = i23
+        sc[_SINV + 15, f] = i33
+        sc[_DET, f] = d0 * d1 * d2 * d3                      # det S = prod d_j
+        v0 = innovation[0, f]                                # nu^T S^-1 nu = sum_j (M nu)_j^2 / d_j
+        v1 = innovation[1, f] + m10 * v0
+        v2 = innovation[2, f] + m20 * v0 + m21 * innovation[1, f]
+        v3 = innovation[3, f] + m30 * v0 + m31 * innovation[1, f] + m32 * innovation[2, f]
+        sc[_MAHALANOBIS, f] = v0 * v0 * e0 + v1 * v1 * e1 + v2 * v2 * e2 + v3 * v3 * e3
+    for r in range(N_STATE):                                 # Z = P- H^T S^-1, K = m Z, s+ = s- + K nu
         for j in range(4):
-            mahalanobis += nu[i] * s_inv[i, j] * nu[j]
-    for r in range(N_STATE):                                 # K = P- H^T S^-1, consider rows masked
-        for j in range(4):
-            acc = 0.0
-            for k in range(4):
-                acc += pht[r, k] * s_inv[k, j]
-            gain[r, j] = acc * gain_mask[r]
-    for r in range(N_STATE):                                 # s+ = s- + K nu
-        acc = 0.0
-        for j in range(4):
-            acc += gain[r, j] * nu[j]
-        s[r] += acc
-    for r in range(N_STATE):                                 # K S
-        for j in range(4):
-            acc = 0.0
-            for k in range(4):
-                acc += gain[r, k] * sm[k, j]
-            ks[r, j] = acc
+            for f in range(n):
+                z[r, j, f] = pht[r, 0, f] * sc[_SINV + j, f] + pht[r, 1, f] * sc[_SINV + 4 + j, f] \
+                    + pht[r, 2, f] * sc[_SINV + 8 + j, f] + pht[r, 3, f] * sc[_SINV + 12 + j, f]
+        for f in range(n):
+            mean[r, f] += gain_mask[r, f] * (z[r, 0, f] * innovation[0, f] + z[r, 1, f] * innovation[1, f]
+                                             + z[r, 2, f] * innovation[2, f] + z[r, 3, f] * innovation[3, f])
     for k in range(N_STATE):                                 # prior variances, for the information gain
-        info_gain[k] = c[k, k]
-    # P+ = P- - K (P- H^T)^T - (P- H^T) K^T + (K S) K^T  (the Joseph form expanded), symmetrised:
-    # P+_rc = 1/2 (P-_rc + P-_cr) + 1/2 sum_j (-2 K_rj PHt_cj - 2 PHt_rj K_cj + KS_rj K_cj + KS_cj K_rj)
-    na = 9                                                   # the states with variance (see predict)
-    for k in (9, 10, 11, 12):
-        if c[k, k] != 0.0:
-            act[na] = k
-            na += 1
-    for ri in range(na):
-        r = act[ri]
-        for cj in range(ri, na):
-            col = act[cj]
-            acc = 0.0
-            for j in range(4):
-                acc += (ks[r, j] - 2.0 * pht[r, j]) * gain[col, j] + (ks[col, j] - 2.0 * pht[col, j]) * gain[r, j]
-            value = 0.5 * (c[r, col] + c[col, r] + acc)
-            c[r, col] = value
-            c[col, r] = value
+        for f in range(n):
+            info_gain[k, f] = cov[k, k, f]
+    # P+ = P- - M W - W M + M W M,  W = Z (P- H^T)^T  (the Joseph form with the masked gain)
+    for r in range(N_STATE):
+        for c in range(r, N_STATE):
+            for f in range(n):
+                w_rc = z[r, 0, f] * pht[c, 0, f] + z[r, 1, f] * pht[c, 1, f] + z[r, 2, f] * pht[c, 2, f] \
+                    + z[r, 3, f] * pht[c, 3, f]
+                m_r = gain_mask[r, f]
+                m_c = gain_mask[c, f]
+                cov[r, c, f] += (m_r * m_c - m_r - m_c) * w_rc
     for k in range(N_STATE):                                 # information gained this period
-        after = c[k, k]
-        before = info_gain[k]
-        info_gain[k] = 1.0 / after - 1.0 / before if before > 0.0 and after > 0.0 else 0.0
-    for j in range(4):
-        innovation[j] = nu[j]
-    return -0.5 * (mahalanobis + logdet + 4.0 * _LOG_2PI)
+        for f in range(n):
+            after = cov[k, k, f]
+            before = info_gain[k, f]
+            info_gain[k, f] = 1.0 / after - 1.0 / before if before > 0.0 and after > 0.0 else 0.0
+    for f in range(n):                                       # l = -1/2 (nu^T S^-1 nu + ln det S + 4 ln 2 pi)
+        loglik[f] = -0.5 * (sc[_MAHALANOBIS, f] + math.log(sc[_DET, f]) + 4.0 * _LOG_2PI)
 
 
 @numba.njit(cache=True, fastmath=_FAST, error_model="numpy")
@@ -226,42 +264,42 @@ def bank_step(mean, cov, gain_mask, q, hypothesis_of, rows, grid_phi, grid_gamma
               i, w, torque, friction, band, period, y, r_diag, loglik, innovation, info_gain, update):
     """Predict (and, if ``update``, update with ``y``) filters ``0 .. rows-1`` of the bank in place.
 
-    The model is interpolated at ``(i, w)`` of the speed grid (:meth:`SpeedGrid.index`);
-    ``q[h]`` is the process-noise diagonal of hypothesis ``h``, ``hypothesis_of[f]`` the
-    hypothesis of filter ``f``; ``loglik``, ``innovation`` and ``info_gain`` are written for the
-    updated rows only."""
+    Arrays in the structure-of-arrays layout of this module (filter index last).  The model is
+    interpolated at ``(i, w)`` of the speed grid (:meth:`SpeedGrid.index`); ``q[h]`` is the
+    process-noise diagonal of hypothesis ``h``, ``hypothesis_of[f]`` the hypothesis of filter
+    ``f``; ``loglik``, ``innovation`` and ``info_gain`` are written for the updated rows only.
+    ``cov`` is read and written whole (symmetric)."""
+    nf = mean.shape[1]
     phi = np.empty((4, 4))
     gamma = np.empty((4, 2))
     d_phi = np.empty((5, 4, 4))
     d_gamma = np.empty((5, 4, 2))
     interpolate(grid_phi, grid_gamma, grid_d_phi, grid_d_gamma, i, w, phi, gamma, d_phi, d_gamma)
-    m = np.empty((N_STATE, N_STATE))
-    jac = np.empty((4, 9))
-    sens = np.empty((4, 5))
-    pht = np.empty((N_STATE, 4))
-    gain = np.empty((N_STATE, 4))
-    ks = np.empty((N_STATE, 4))
-    x_new = np.empty(4)
-    work = np.zeros((5, 4, 4))
-    act = np.arange(N_STATE)                                 # act[:9] = x, p: always
-    for f in range(rows):
-        _predict_row(mean[f], cov[f], q[hypothesis_of[f]], phi, gamma, d_phi, d_gamma, torque, friction,
-                     band, period, m, jac, sens, x_new, act)
-        if update:
-            loglik[f] = _update_row(mean[f], cov[f], gain_mask[f], y, r_diag, innovation[f], info_gain[f],
-                                    pht, gain, ks, work, act)
+    jac = np.empty((4, 9, nf))
+    pht = np.empty((N_STATE, 4, nf))                         # G (4, 13) of the time update, then P- H^T
+    z = np.empty((N_STATE, 4, nf))
+    sc = np.empty((_SCALARS, nf))
+    _predict(mean, cov, q, hypothesis_of, rows, phi, gamma, d_phi, d_gamma, torque, friction, band, period, jac,
+             pht.reshape((4, N_STATE, nf)), sc)
+    if update:
+        _update(mean, cov, gain_mask, rows, y, r_diag, loglik, innovation, info_gain, pht, z, sc)
+    for r in range(N_STATE):                                 # the lower triangle := the upper
+        for c in range(r + 1, N_STATE):
+            for f in range(rows):
+                cov[c, r, f] = cov[r, c, f]
 
 
 @numba.njit(cache=True, fastmath=_FAST, error_model="numpy")
 def seed_fresh(mean, cov, fresh, onset):
-    """Fresh filter ``fresh[j]`` := the no-fault filter (row 0) plus ``diag(onset[j + 1])``."""
-    for j in range(fresh.shape[0]):
-        row = fresh[j]
-        for a in range(N_STATE):
-            mean[row, a] = mean[0, a]
-            for b in range(N_STATE):
-                cov[row, a, b] = cov[0, a, b]
-            cov[row, a, a] += onset[j + 1, a]
+    """Fresh filter ``fresh[j]`` := the no-fault filter (column 0) plus ``diag(onset[j + 1])``."""
+    for a in range(N_STATE):
+        for j in range(fresh.shape[0]):
+            mean[a, fresh[j]] = mean[a, 0]
+        for b in range(N_STATE):
+            for j in range(fresh.shape[0]):
+                cov[a, b, fresh[j]] = cov[a, b, 0]
+        for j in range(fresh.shape[0]):
+            cov[a, a, fresh[j]] += onset[j + 1, a]
 
 
 @numba.njit(cache=True, fastmath=_FAST, error_model="numpy")
