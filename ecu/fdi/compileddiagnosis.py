@@ -44,6 +44,8 @@ class CompiledFaultDiagnosis(FaultDiagnosis):
         self._magnitudes = np.zeros(4)
         self._speed = math.nan
         self._position: tuple = ()
+        # fault-state codes -> (their {name: FaultState} dict, the not-isolable candidates), to copy
+        self._named: dict[tuple, tuple[dict, tuple]] = {}
 
     def reset(self, y: np.ndarray) -> None:
         """Start on measurement ``y``: no fault, every statistic at -inf."""
@@ -83,7 +85,11 @@ class CompiledFaultDiagnosis(FaultDiagnosis):
             bank._r_diag, self.scores, self.onset, self._fs, self._ist, self._baseline_mean, self._baseline_cov,
             self._faults, self._subset, self._fault_state, self._roles, ill, self._cf, self._states,
             self._magnitudes)
-        states = {name: _STATES[s] for name, s in zip(FAULT_NAMES, self._states.tolist())}
+        codes = tuple(self._states.tolist())
+        named = self._named.get(codes)
+        if named is None:                                   # a combination of states seen first now
+            states = {name: _STATES[s] for name, s in zip(FAULT_NAMES, codes)}
+            named = self._named[codes] = (states, tuple(name for name, s in states.items()
+                                                        if s is FaultState.NOT_ISOLABLE))
         magnitudes = dict(zip(FAULT_NAMES, self._magnitudes.tolist()))
-        candidates = tuple(name for name, s in states.items() if s is FaultState.NOT_ISOLABLE)
-        return Verdict(states, magnitudes, candidates, self.detected, self.hypotheses[best])
+        return Verdict(dict(named[0]), magnitudes, named[1], bool(self._ist[dk.DETECTED]), self.hypotheses[best])

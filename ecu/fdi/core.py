@@ -167,8 +167,9 @@ class EcuCore:
         if self._z is None or not self.diagnosis.started:
             self._z = self.observer.initial_state(y)
         z = self._z
-        u = np.array([inputs.torque_command_n_m, self.model.friction_torque(z[3])])
-        z_next, out = self.observer.step(z, u, y)
+        torque = float(inputs.torque_command_n_m)
+        friction = self.model.friction_torque(float(z[3]))
+        z_next, sliding = self.observer.advance(z, torque, friction, y)
         if not self.diagnosis.started or self._torque is None:
             self.diagnosis.reset(y)
             status = ObserverStatus.INIT
@@ -178,13 +179,13 @@ class EcuCore:
             self.diagnosis.reanchor(y)
             self._z = self.observer.initial_state(y)
             z = self._z
-            z_next, out = self.observer.step(z, u, y)
-            status = ObserverStatus.SLIDING if out.sliding else ObserverStatus.REACHING
+            z_next, sliding = self.observer.advance(z, torque, friction, y)
+            status = ObserverStatus.SLIDING if sliding else ObserverStatus.REACHING
         else:
             # the torque is sampled, not held: over the period it moves from u[k-1] to u[k]
-            self._last = self.diagnosis.step(y, 0.5 * (self._torque + inputs.torque_command_n_m), self.speed_m_per_s)
-            status = ObserverStatus.SLIDING if out.sliding else ObserverStatus.REACHING
-        self._torque = inputs.torque_command_n_m
+            self._last = self.diagnosis.step(y, 0.5 * (self._torque + torque), self.speed_m_per_s)
+            status = ObserverStatus.SLIDING if sliding else ObserverStatus.REACHING
+        self._torque = torque
         self._z = z_next
         self._status = status
         last = self._last

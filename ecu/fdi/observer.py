@@ -233,3 +233,9 @@ class SlidingModeObserver:
         injection = self._gain_l @ error + self._lambda_rho @ v  # nu = L e_y + lambda v
         z_next = self._phi @ z + self._gamma @ u + self._t_psi @ injection  # z+ = Phi z + Gamma u + T Psi nu
         return z_next, ObserverOutput(error, injection, norm < self._delta)
+
+    def advance(self, z: np.ndarray, torque_n_m: float, friction_n_m: float, y: np.ndarray) -> tuple[np.ndarray, bool]:
+        """:meth:`step` with ``u = [torque_n_m, friction_n_m]``, returning only ``(z_next, sliding)``
+        (what the ECU's period needs)."""
+        z_next, out = self.step(z, np.array([torque_n_m, friction_n_m]), y)
+        return z_next, out.sliding
