@@ -67,8 +67,8 @@ def interpolate(grid_phi, grid_gamma, grid_d_phi, grid_d_gamma, i, w, phi, gamma
 
 
 @numba.njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
-def _predict(mean, cov, q, hypothesis_of, n, phi, gamma, d_phi, d_gamma, torque, friction, band, period, jac, g,
-             x_new):
+def _predict(mean, cov, q, hypothesis_of, n, nx, npar, ns, phi, gamma, d_phi, d_gamma, torque, friction, band,
+             period, jac, g, x_new):
     """Time update of filters ``0 .. n-1``: ``s- = f(s)``, upper triangle of ``P- = F P F^T + Q``.
 
     ``jac (4, 9, F)``, ``g (4, 13, F)`` and ``x_new (5, F)`` are scratch (``x_new[4]`` holds the
@@ -76,41 +76,41 @@ def _predict(mean, cov, q, hypothesis_of, n, phi, gamma, d_phi, d_gamma, torque,
     u1 = x_new[4]
     for f in range(n):                                       # u = [tau_s, F_c tanh(dd_hat / band)]
         u1[f] = friction * math.tanh(mean[3, f] / band)
-    for a in range(4):
-        for p in range(5):                                   # S_i = dPhi_i x_hat + dGamma_i u
+    for a in range(nx):
+        for p in range(npar):                                   # S_i = dPhi_i x_hat + dGamma_i u
             c0, c1, c2, c3 = d_phi[p, a, 0], d_phi[p, a, 1], d_phi[p, a, 2], d_phi[p, a, 3]
             g0, g1 = d_gamma[p, a, 0] * torque, d_gamma[p, a, 1]
             for f in range(n):
                 jac[a, 4 + p, f] = g0 + g1 * u1[f] + c0 * mean[0, f] + c1 * mean[1, f] + c2 * mean[2, f] \
                     + c3 * mean[3, f]
-        for b in range(4):                                   # A = Phi + sum_i p_i dPhi_i
+        for b in range(nx):                                   # A = Phi + sum_i p_i dPhi_i
             p0, e0, e1, e2, e3, e4 = phi[a, b], d_phi[0, a, b], d_phi[1, a, b], d_phi[2, a, b], d_phi[3, a, b], \
                 d_phi[4, a, b]
             for f in range(n):
                 jac[a, b, f] = p0 + e0 * mean[4, f] + e1 * mean[5, f] + e2 * mean[6, f] + e3 * mean[7, f] \
                     + e4 * mean[8, f]
-    for a in range(4):                                       # x- = Phi x + Gamma u + sum_i p_i S_i
+    for a in range(nx):                                       # x- = Phi x + Gamma u + sum_i p_i S_i
         p0, p1, p2, p3 = phi[a, 0], phi[a, 1], phi[a, 2], phi[a, 3]
         g0, g1 = gamma[a, 0] * torque, gamma[a, 1]
         for f in range(n):
             x_new[a, f] = g0 + g1 * u1[f] + p0 * mean[0, f] + p1 * mean[1, f] + p2 * mean[2, f] + p3 * mean[3, f] \
                 + jac[a, 4, f] * mean[4, f] + jac[a, 5, f] * mean[5, f] + jac[a, 6, f] * mean[6, f] \
                 + jac[a, 7, f] * mean[7, f] + jac[a, 8, f] * mean[8, f]
-    for a in range(4):                                       # G = J P[0:9, :]  (the vehicle rows of F P)
-        for c in range(N_STATE):
+    for a in range(nx):                                       # G = J P[0:9, :]  (the vehicle rows of F P)
+        for c in range(ns):
             for f in range(n):
                 acc = 0.0
                 for b in range(9):
                     acc += jac[a, b, f] * cov[b, c, f]
                 g[a, c, f] = acc
-    for a in range(4):                                       # P-_xx = G J^T (upper triangle)
-        for b in range(a, 4):
+    for a in range(nx):                                       # P-_xx = G J^T (upper triangle)
+        for b in range(a, nx):
             for f in range(n):
                 acc = 0.0
                 for k in range(9):
                     acc += g[a, k, f] * jac[b, k, f]
                 cov[a, b, f] = acc
-        for k in range(4, 9):                                # P-_xp = G_p (p rows of F: identity)
+        for k in range(nx, nx + npar):                                # P-_xp = G_p (p rows of F: identity)
             for f in range(n):
                 cov[a, k, f] = g[a, k, f]
         for f in range(n):                                   # P-_xf = G F_f^T
@@ -118,7 +118,7 @@ def _predict(mean, cov, q, hypothesis_of, n, phi, gamma, d_phi, d_gamma, torque,
             cov[a, 10, f] = g[a, 10, f] + period * g[a, 12, f]
             cov[a, 11, f] = g[a, 11, f]
             cov[a, 12, f] = g[a, 12, f]
-    for r in range(4, 9):                                    # P-_pf = P_pf F_f^T  (P-_pp = P_pp)
+    for r in range(nx, nx + npar):                                    # P-_pf = P_pf F_f^T  (P-_pp = P_pp)
         for f in range(n):
             cov[r, 9, f] += period * cov[r, 11, f]
             cov[r, 10, f] += period * cov[r, 12, f]
@@ -133,10 +133,10 @@ def _predict(mean, cov, q, hypothesis_of, n, phi, gamma, d_phi, d_gamma, torque,
         cov[10, 10, f] = p10_10 + period * p10_12 + period * (p10_12 + period * p12_12)
         cov[10, 11, f] = p10_11 + period * p11_12
         cov[10, 12, f] = p10_12 + period * p12_12
-    for k in range(N_STATE):                                 # + Q of the filter's hypothesis
+    for k in range(ns):                                 # + Q of the filter's hypothesis
         for f in range(n):
             cov[k, k, f] += q[hypothesis_of[f], k]
-    for a in range(4):
+    for a in range(nx):
         for f in range(n):
             mean[a, f] = x_new[a, f]
     for f in range(n):
@@ -145,7 +145,7 @@ def _predict(mean, cov, q, hypothesis_of, n, phi, gamma, d_phi, d_gamma, torque,
 
 
 @numba.njit(cache=True, fastmath=_FAST, error_model="numpy", inline="always")
-def _update(mean, cov, gain_mask, n, y, r_diag, loglik, innovation, info_gain, pht, z, sc):
+def _update(mean, cov, gain_mask, n, nx, ns, y, r_diag, loglik, innovation, info_gain, pht, z, sc):
     """Measurement update of filters ``0 .. n-1`` on the upper triangle of ``P-``; writes
     ``loglik = log N(nu; 0, S)``, ``innovation = nu`` and ``info_gain``.
 
@@ -155,8 +155,8 @@ def _update(mean, cov, gain_mask, n, y, r_diag, loglik, innovation, info_gain, p
         innovation[1, f] = y[1] - mean[1, f] - mean[9, f]
         innovation[2, f] = y[2] - mean[2, f] - mean[10, f]
         innovation[3, f] = y[3] - mean[3, f]
-    for r in range(N_STATE):                                 # P- H^T (P- read on its upper triangle)
-        for j in range(4):
+    for r in range(ns):                                 # P- H^T (P- read on its upper triangle)
+        for j in range(nx):
             a, b = min(r, j), max(r, j)
             if j == 1 or j == 2:
                 d, e = min(r, j + 8), max(r, j + 8)
@@ -230,27 +230,27 @@ def _update(mean, cov, gain_mask, n, y, r_diag, loglik, innovation, info_gain, p
         v2 = innovation[2, f] + m20 * v0 + m21 * innovation[1, f]
         v3 = innovation[3, f] + m30 * v0 + m31 * innovation[1, f] + m32 * innovation[2, f]
         sc[_MAHALANOBIS, f] = v0 * v0 * e0 + v1 * v1 * e1 + v2 * v2 * e2 + v3 * v3 * e3
-    for r in range(N_STATE):                                 # Z = P- H^T S^-1, K = m Z, s+ = s- + K nu
-        for j in range(4):
+    for r in range(ns):                                 # Z = P- H^T S^-1, K = m Z, s+ = s- + K nu
+        for j in range(nx):
             for f in range(n):
                 z[r, j, f] = pht[r, 0, f] * sc[_SINV + j, f] + pht[r, 1, f] * sc[_SINV + 4 + j, f] \
                     + pht[r, 2, f] * sc[_SINV + 8 + j, f] + pht[r, 3, f] * sc[_SINV + 12 + j, f]
         for f in range(n):
             mean[r, f] += gain_mask[r, f] * (z[r, 0, f] * innovation[0, f] + z[r, 1, f] * innovation[1, f]
                                              + z[r, 2, f] * innovation[2, f] + z[r, 3, f] * innovation[3, f])
-    for k in range(N_STATE):                                 # prior variances, for the information gain
+    for k in range(ns):                                 # prior variances, for the information gain
         for f in range(n):
             info_gain[k, f] = cov[k, k, f]
     # P+ = P- - M W - W M + M W M,  W = Z (P- H^T)^T  (the Joseph form with the masked gain)
-    for r in range(N_STATE):
-        for c in range(r, N_STATE):
+    for r in range(ns):
+        for c in range(r, ns):
             for f in range(n):
                 w_rc = z[r, 0, f] * pht[c, 0, f] + z[r, 1, f] * pht[c, 1, f] + z[r, 2, f] * pht[c, 2, f] \
                     + z[r, 3, f] * pht[c, 3, f]
                 m_r = gain_mask[r, f]
                 m_c = gain_mask[c, f]
                 cov[r, c, f] += (m_r * m_c - m_r - m_c) * w_rc
-    for k in range(N_STATE):                                 # information gained this period
+    for k in range(ns):                                 # information gained this period
         for f in range(n):
             after = cov[k, k, f]
             before = info_gain[k, f]
@@ -279,12 +279,17 @@ def bank_step(mean, cov, gain_mask, q, hypothesis_of, rows, grid_phi, grid_gamma
     pht = np.empty((N_STATE, 4, nf))                         # G (4, 13) of the time update, then P- H^T
     z = np.empty((N_STATE, 4, nf))
     sc = np.empty((_SCALARS, nf))
-    _predict(mean, cov, q, hypothesis_of, rows, phi, gamma, d_phi, d_gamma, torque, friction, band, period, jac,
-             pht.reshape((4, N_STATE, nf)), sc)
+    # the bounds of the loops around the filter loops come from the arrays' shapes (x: 4, p: 5,
+    # s: 13), not literals: LLVM would unroll those outer loops before vectorising and compile
+    # one vectorised copy of the filter loop per iteration (three times the compile time, no
+    # run-time gain); the short sums inside the filter loops keep their literal bounds (unrolled)
+    nx, npar, ns = y.shape[0], grid_d_phi.shape[1], mean.shape[0]
+    _predict(mean, cov, q, hypothesis_of, rows, nx, npar, ns, phi, gamma, d_phi, d_gamma, torque, friction, band,
+             period, jac, pht.reshape((4, N_STATE, nf)), sc)
     if update:
-        _update(mean, cov, gain_mask, rows, y, r_diag, loglik, innovation, info_gain, pht, z, sc)
-    for r in range(N_STATE):                                 # the lower triangle := the upper
-        for c in range(r + 1, N_STATE):
+        _update(mean, cov, gain_mask, rows, nx, ns, y, r_diag, loglik, innovation, info_gain, pht, z, sc)
+    for r in range(ns):                                 # the lower triangle := the upper
+        for c in range(r + 1, ns):
             for f in range(rows):
                 cov[c, r, f] = cov[r, c, f]
 
