@@ -32,6 +32,13 @@ import numpy as np
 
 from ecu.fdi import kernel
 
+#: SHA-256 of ``ecu/fdi/kernel.py``, whose functions :func:`diagnosis_step` compiles in.  numba
+#: keys the on-disk cache of this module's functions by this file's own time stamp and size only,
+#: so after a change of ``kernel.py`` alone the cache would keep linking the old bank code in (a
+#: silently wrong period).  Changing ``kernel.py`` therefore changes this line too
+#: (``tests/unit/test_fdi_compiled.py`` checks the hash), which invalidates the cache.
+KERNEL_SOURCE_SHA256 = "35bf254c338d423a7988083c6ce9f38ba71168661dda5c042f979a4b748a735c"
+
 # fs
 END_SCORE, RELEVEL_SCORE, GAP_RATE, GAP_PREVIOUS, INFO_RATE, HELD = 0, 1, 2, 3, 4, 6
 FS_SIZE = 10

@@ -135,3 +135,15 @@ def test_no_kernel_is_compiled_or_loaded_inside_a_period(tmp_path, cached):
                             valid=s.sideslip_valid))
     after = _overloads()
     assert {name: (before.get(name, 0), n) for name, n in after.items() if n != before.get(name, 0)} == {}
+
+
+def test_the_diagnosis_kernel_names_the_bank_kernel_it_compiles_in():
+    """numba's cache of ``diagnosis_step`` is invalidated by changes of its own file only: the
+    hash of ``kernel.py`` in ``diagnosiskernel.py`` must follow every change of ``kernel.py``
+    (update ``KERNEL_SOURCE_SHA256``), or a stale cache links the old bank code in."""
+    import hashlib
+
+    from ecu.fdi import diagnosiskernel, kernel
+
+    digest = hashlib.sha256(Path(kernel.__file__).read_bytes()).hexdigest()
+    assert diagnosiskernel.KERNEL_SOURCE_SHA256 == digest
