@@ -32,6 +32,7 @@ import argparse
 import contextlib
 import sys
 import threading
+import time
 from collections.abc import Iterator, Sequence
 
 from ecu.app import EcuApp, EcuAppConfig
@@ -150,7 +151,8 @@ def _run(namespace: argparse.Namespace, clock: Clock) -> int:
     @contextlib.contextmanager
     def diagnostics(app: EcuApp) -> Iterator[None]:
         """The UDS node on the app's bus for the run (its transport and NVM writer closed after)."""
-        node = attach(app, uds, lambda text: say(PROG, text)) if uds is not None else None
+        node = attach(app, uds, lambda text: say(PROG, text), cpu_timer=time.thread_time) \
+            if uds is not None else None
         try:
             yield
         finally:
@@ -167,7 +169,8 @@ def _counters(app: EcuApp) -> str:
             f"timeouts={counters.timeouts} bad_dlc={counters.bad_dlc} bad_crc={counters.bad_crc} "
             f"counter_errors={counters.counter_errors} unknown_ids={counters.unknown_ids} "
             f"invalid_values={counters.invalid_values} tx_errors={app.tx_errors} "
-            f"rx_errors={app.rx_errors}")
+            f"rx_errors={app.rx_errors}"
+            + (f" {app.diagnostics.cost.summary()}" if app.diagnostics is not None else ""))
 
 
 def _replay(namespace: argparse.Namespace) -> int:

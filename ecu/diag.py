@@ -19,7 +19,9 @@ after the FDI core, :meth:`EcuDiagnostics.step` at the tick time ``t``:
    ``reset`` hook and begins a new operation cycle.
 
 The writes are done by :class:`NvmStore` -- on a writer thread in the ECU process (an fsync never
-lengthens a period), inline in the deterministic lockstep runs.  Nothing here reads a clock.
+lengthens a period), inline in the deterministic lockstep runs.  Nothing here reads a clock;
+with a ``cpu_timer`` injected (the CLI passes :func:`time.thread_time`) each step's own CPU time
+is kept in :class:`StepCost` -- what the node's work costs the period, preemption excluded.
 """
 
 from __future__ import annotations
@@ -51,6 +53,45 @@ from sbwbus.errors import ConfigError
 NVM_FILE_NAME = "nvm.bin"
 STATE_DIR_NAME = "sbw-fdi"
 _SETTLED = (ObserverStatus.SLIDING, ObserverStatus.REACHING)
+
+
+@dataclasses.dataclass(slots=True)
+class StepCost:
+    """CPU time of the node's steps (measured with the injected ``cpu_timer``).
+
+    Attributes
+    ----------
+    steps, request_steps:
+        Steps timed; of them, steps that served at least one request.
+    worst_s, worst_request_s:
+        Longest step [s]; longest step that served a request [s].
+    worst_services:
+        The service IDs of the requests served in the longest request step.
+    """
+
+    steps: int = 0
+    request_steps: int = 0
+    worst_s: float = 0.0
+    worst_request_s: float = 0.0
+    worst_services: tuple[int, ...] = ()
+
+    def record(self, cost_s: float, services: tuple[int, ...]) -> None:
+        """Add one step of ``cost_s`` [s] that served ``services``."""
+        self.steps += 1
+        if cost_s > self.worst_s:
+            self.worst_s = cost_s
+        if services:
+            self.request_steps += 1
+            if cost_s > self.worst_request_s:
+                self.worst_request_s = cost_s
+                self.worst_services = services
+
+    def summary(self) -> str:
+        """One line fragment for the ``stopped:`` line."""
+        services = " ".join(f"{sid:02X}" for sid in self.worst_services) or "-"
+        return (f"uds_steps={self.steps} uds_request_steps={self.request_steps} "
+                f"uds_worst_step={self.worst_s * 1e6:.0f}us uds_worst_request_step={self.worst_request_s * 1e6:.0f}us "
+                f"(services {services})")
 
 
 def default_nvm_path() -> Path:
@@ -109,6 +150,9 @@ class EcuDiagnostics(Application):
         Timing of the server; its ``secret`` is replaced by the configured one.
     commit_interval_s:
         Shortest time between two writes caused by status changes [s].
+    cpu_timer:
+        ``cpu_timer() -> s``, the calling thread's CPU time (:func:`time.thread_time`): each
+        step's cost is kept in :attr:`cost`; None measures nothing.
 
     Attributes
     ----------
@@ -117,11 +161,14 @@ class EcuDiagnostics(Application):
     tuning : TuningStore
     requests, responses : int
         Counters since start.
+    cost : StepCost
+        The steps' CPU time (with a ``cpu_timer``).
     """
 
     def __init__(self, transport, settings: UdsSettings, nvm: NvmStore, state: PersistentState,
                  now_s: float = 0.0, rng: Callable[[int], bytes] = secrets.token_bytes,
-                 server_config: ServerConfig | None = None, commit_interval_s: float = 1.0) -> None:
+                 server_config: ServerConfig | None = None, commit_interval_s: float = 1.0,
+                 cpu_timer: Callable[[], float] | None = None) -> None:
         self.transport = transport
         self.settings = settings
         self.addresses = settings.addresses
@@ -150,6 +197,8 @@ class EcuDiagnostics(Application):
         self._now_s = now_s
         self._commit_generation: int | None = None
         self._reset: ResetType | None = None
+        self._cpu_timer = cpu_timer
+        self.cost = StepCost()
 
     # -- the period ---------------------------------------------------------------------------
 
@@ -170,7 +219,17 @@ class EcuDiagnostics(Application):
             self.transport.on_frame(frame_id, data, is_extended, is_remote, is_fd)
 
     def step(self, t: float, inputs: EcuInputs, outputs: EcuOutputs, receiver: InputReceiver) -> None:
-        """One period at tick time ``t`` [s] (module docstring)."""
+        """One period at tick time ``t`` [s] (module docstring), its CPU time kept in :attr:`cost`."""
+        timer = self._cpu_timer
+        if timer is None:
+            self._step(t, inputs, outputs, receiver)
+            return
+        begin = timer()
+        services = self._step(t, inputs, outputs, receiver)
+        self.cost.record(timer() - begin, services)
+
+    def _step(self, t: float, inputs: EcuInputs, outputs: EcuOutputs, receiver: InputReceiver) -> tuple[int, ...]:
+        """The work of :meth:`step`; returns the service IDs of the requests it served."""
         self._live = (inputs, outputs, receiver)
         self._now_s = t
         server = self.server
@@ -187,7 +246,9 @@ class EcuDiagnostics(Application):
             self.scheduler.mark()
         transport = self.transport
         transport.process()
+        services: tuple[int, ...] = ()
         for request, functional in transport.requests():
+            services += (request[0] if request else 0,)
             self.requests += 1
             self._commit_generation = None
             responses = server.process(request, functional, t)
@@ -205,6 +266,7 @@ class EcuDiagnostics(Application):
             self.nvm.submit(self._image())
             self.scheduler.written(t)
         transport.process()
+        return services
 
     def _hold(self, sid: int | None, responses: list[bytes]) -> None:
         if not responses:

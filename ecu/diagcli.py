@@ -94,8 +94,10 @@ def prepare(namespace: argparse.Namespace) -> UdsStartup | None:
     return UdsStartup(settings, nvm, state, interval)
 
 
-def attach(app: EcuApp, startup: UdsStartup, say: Callable[[str], None]) -> EcuDiagnostics:
-    """Open the transport on the app's bus and attach the diagnostic node to the app.
+def attach(app: EcuApp, startup: UdsStartup, say: Callable[[str], None],
+           cpu_timer: Callable[[], float] | None = None) -> EcuDiagnostics:
+    """Open the transport on the app's bus and attach the diagnostic node to the app
+    (``cpu_timer``: see :class:`~ecu.diag.EcuDiagnostics`).
 
     Raises
     ------
@@ -109,7 +111,7 @@ def attach(app: EcuApp, startup: UdsStartup, say: Callable[[str], None]) -> EcuD
         raise ConfigError(f"ISO-TP sockets cannot be opened ({error.strerror or error}); is the can_isotp "
                           f"kernel module loaded?", f"bus {app.bus.channel_info}") from None
     diagnostics = EcuDiagnostics(transport, startup.settings, startup.nvm, startup.state,
-                                 commit_interval_s=startup.commit_interval_s)
+                                 commit_interval_s=startup.commit_interval_s, cpu_timer=cpu_timer)
     app.attach_diagnostics(diagnostics)
     for notice in diagnostics.notices:
         say(notice)

@@ -58,7 +58,7 @@ class Bench:
     """Plant + ECU (+ diagnostics) + tester on one virtual channel (module docstring)."""
 
     def __init__(self, nvm_path: Path | None, scenario: str = "paper-fig8", background_nvm: bool = False,
-                 seed: int = 7) -> None:
+                 seed: int = 7, cpu_timer=None) -> None:
         self.channel = f"sbw-uds-{os.getpid()}-{uuid.uuid4().hex}"
         self._stack = contextlib.ExitStack()
         bus = lambda: self._stack.enter_context(can.Bus(interface="virtual", channel=self.channel))  # noqa: E731
@@ -74,7 +74,8 @@ class Bench:
         self.state = PersistentState(self.nvm.load(), document, source)
         rng = random.Random(seed)
         self.diag = EcuDiagnostics(DrainTransport(settings().addresses, self.app.send_frame), settings(), self.nvm,
-                                   self.state, rng=lambda n: bytes(rng.getrandbits(8) for _ in range(n)))
+                                   self.state, rng=lambda n: bytes(rng.getrandbits(8) for _ in range(n)),
+                                   cpu_timer=cpu_timer)
         self.app.attach_diagnostics(self.diag)
         self.k = 0
         self.tester = isotp.TransportLayerLogic(

@@ -36,6 +36,9 @@ DBC_PATH = REPO / "dbc" / "sbw.dbc"
 STARTUP_TIMEOUT_S = 300.0
 #: What both CLIs print on stderr once the bus is open, right before the periodic loop starts.
 READY_TEXT = "running on "
+#: Above this share of skipped slots a program is not running its period: ≥ 99 % of the slots
+#: kept is the VM tier's real-time requirement.
+REALTIME_MAX_SKIPPED = 0.01
 INPUTS = ("SasSteering", "SasTorque", "YrsYawRate", "InsSideslip", "InsSpeed")
 FLAG_SUFFIXES = ("Timeout", "CrcError", "CounterError")
 RX_COUNTERS = ("RxBadDlc", "RxBadCrc", "RxCounterErrors", "RxUnknownIds")
@@ -357,3 +360,17 @@ def start_capture(vm: VcanVirtualMachine, path: str | Path, interface: str = "vc
                   ) -> GuestProcess:
     """``candump -L`` :data:`CANDUMP_ARGS` ``interface > path``, once it listens."""
     return start_candump(vm, path, interface, extra_args=CANDUMP_ARGS)
+
+
+def slot_problems(skipped: dict[str, tuple[int, int]], period_s: float = 0.01) -> list[str]:
+    """Programs that skipped more than :data:`REALTIME_MAX_SKIPPED` of their slots;
+    ``skipped[name] = (slots skipped, slots in all)``."""
+    return [f"{name} skipped {n} of {slots} slots ({n / slots:.1%} > "
+            f"{REALTIME_MAX_SKIPPED:.0%}): it does not run its {period_s * 1e3:g} ms period"
+            for name, (n, slots) in skipped.items() if n > REALTIME_MAX_SKIPPED * slots]
+
+
+def require_real_time(problems: list[str]) -> None:
+    """Live results are assessable only when the programs ran their period: a program that
+    skipped more than :data:`REALTIME_MAX_SKIPPED` of its slots fails the test."""
+    assert not problems, "not real time in the VM: " + "; ".join(problems)

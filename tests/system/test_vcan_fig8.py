@@ -63,7 +63,8 @@ from sbwsim.lockstep import run_lockstep
 from sbwsim.quality import TARGETS
 from tests.system.helpers import (FAULT_CONFIRMED, FAULT_OK, INPUTS, REPO, Capture, Frame,
                                   Product, Sample, check_e2e_sequence, cycle_time_s, dbc,
-                                  intervals, median, parse_candump_line, start_capture)
+                                  intervals, median, parse_candump_line, require_real_time, slot_problems,
+                                  start_capture)
 from tests.vm import VcanVirtualMachine, wait_for
 from tests.vm.can_tools import read_candump_log
 
@@ -78,8 +79,6 @@ PLANT_MESSAGES = INPUTS + ("PlantTruth",)
 E2E_OUTPUTS = ("EcuFaultStatus", "EcuSensorFault", "EcuParamFault", "EcuVirtualSensors")
 TIMEOUT_CYCLES = 3.0                  # the ECU's default (its stderr says "timeout=3.0 cycles")
 CYCLE_TOLERANCE = 0.5                 # median interval within +-50 % (TCG jitter, see module doc)
-#: Above this share of skipped slots a program is not running its period (module doc).
-REALTIME_MAX_SKIPPED = 0.01
 #: Added to the 10 ms quality targets (p90 over 20 seeds) for the bus and one single run.
 DECISION_SLACK_S = 0.1
 FAULT_STATES = {"yaw_rate_sensor": "FaultStateYrs", "steering_angle_sensor": "FaultStateSas",
@@ -350,19 +349,6 @@ def _core_text(core: CoreReference) -> str:
     return (f"core in lockstep: detection {core.detection_delay_s} s, confirmed "
             f"{core.isolation_delay_s} s after onset (isolation target {ISOLATION_BOUND_S} s, a "
             f"p90 over 20 seeds measured by sbw-quality), cleared {core.clear_delay_s} s after end")
-
-
-def slot_problems(skipped: dict[str, tuple[int, int]]) -> list[str]:
-    """Programs that skipped more than :data:`REALTIME_MAX_SKIPPED` of their slots."""
-    return [f"{name} skipped {n} of {slots} slots ({n / slots:.1%} > "
-            f"{REALTIME_MAX_SKIPPED:.0%}): it does not run its {PERIOD_S * 1e3:g} ms period"
-            for name, (n, slots) in skipped.items() if n > REALTIME_MAX_SKIPPED * slots]
-
-
-def require_real_time(problems: list[str]) -> None:
-    """The live decisions are assessable only when plant and ECU ran their period: a program
-    that skipped more than :data:`REALTIME_MAX_SKIPPED` of its slots fails the test."""
-    assert not problems, "not real time in the VM: " + "; ".join(problems)
 
 
 def _slots_text(skipped: dict[str, tuple[int, int]]) -> str:

@@ -21,13 +21,18 @@ import json
 import pytest
 
 from ecu.uds.dtc import DTC_TABLE, STATUS_CLEARED
-from tests.system.helpers import STARTUP_TIMEOUT_S, Product, start_capture
+from tests.system.helpers import STARTUP_TIMEOUT_S, Product, require_real_time, slot_problems, start_capture
 from tests.vm import VcanVirtualMachine, wait_for
 from tests.vm.can_tools import read_candump_log
 
 SECRET_HEX = "0f1e2d3c4b5a69788796a5b4c3d2e1f0"
 ECU_CYCLIC = range(0x200, 0x212)
 TESTER_TIMEOUT_S = 900.0
+#: The tester's session (tests/system/uds_tester.py) sends at least this many requests.
+MIN_REQUEST_STEPS = 15
+#: The node's CPU time in a period with a request, at most 20 % of the 10 ms period in the
+#: 1000 MIPS guest (the FDI core and the cyclic frames need the rest).
+UDS_REQUEST_STEP_BUDGET_US = 2000
 
 
 @dataclasses.dataclass
@@ -35,6 +40,7 @@ class UdsRun:
     result: dict
     frames: list
     ecu: Product
+    summary: dict[str, int]
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +64,8 @@ def uds_run(vcan_vm: VcanVirtualMachine, vcan_report) -> UdsRun:
         assert result.returncode == 0, f"{result.stdout}\n{result.stderr}\n{ecu.tail()}"
         assert ecu.alive(), ecu.tail()
         assert ecu.terminate_and_wait(120) == 0, ecu.tail()
-        vcan_report("uds session", f"sbw-ecu {ecu.summary()}")
+        summary = ecu.summary()
+        vcan_report("uds session", f"sbw-ecu {summary}")
     finally:
         for product in (plant, ecu):
             if product is not None:
@@ -66,7 +73,7 @@ def uds_run(vcan_vm: VcanVirtualMachine, vcan_report) -> UdsRun:
         if dump.poll() is None:
             dump.terminate()
             dump.wait(30)
-    return UdsRun(json.loads(out.read_text()), read_candump_log(log), ecu)
+    return UdsRun(json.loads(out.read_text()), read_candump_log(log), ecu, summary)
 
 
 def _index(frames, frame_id: int, prefix: bytes, start: int = 0) -> int:
@@ -115,3 +122,13 @@ def test_communication_control_03_stops_the_cyclic_frames(uds_run):
     assert [f for f in between if f.arbitration_id == 0x100], "the plant went on"
     back = _index(frames, 0x7E8, b"\x02\x68\x00", resume)
     assert [f for f in frames[back:] if f.arbitration_id == 0x200], "cyclic frames resumed"
+
+
+def test_the_tester_session_keeps_the_ecu_period(uds_run):
+    """UDS work never makes the period overrun: with a tester session running, ``sbw-ecu`` keeps
+    >= 99 % of its slots, and the node's own CPU time in a period that served a request
+    (``uds_worst_request_step``, :func:`time.thread_time`) stays within its budget."""
+    s = uds_run.summary
+    require_real_time(slot_problems({"sbw-ecu (tester session)": (s["overruns"], s["ticks"] + s["overruns"])}))
+    assert s["uds_request_steps"] >= MIN_REQUEST_STEPS, s
+    assert s["uds_worst_request_step"] <= UDS_REQUEST_STEP_BUDGET_US, s
