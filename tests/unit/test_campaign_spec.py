@@ -52,6 +52,16 @@ def test_shipped_campaigns_load_and_expand():
     quality = load_campaign(SHIPPED / "quality.toml")
     assert len(expand(quality)) == 18 * 2 * 20
     assert len(expand(quality.with_quick())) == 6 * 1 * 3
+    nofault = expand(load_campaign(SHIPPED / "robustness-nofault.toml"))
+    assert len(nofault) == 2 * 24 and len({spec.run_id for spec in nofault}) == 48
+    speeds = sorted(spec.body["scenario"]["speed"] for spec in nofault[:24])
+    assert 4.0 <= speeds[0] < 5.1 and 28.9 < speeds[-1] <= 30.0          # one LHS point per stratum
+    mismatch = [spec.body["scenario"]["mismatch"] for spec in nofault]
+    assert all(abs(value) <= 0.05 for table in mismatch for value in table.values())
+    assert len({tuple(value > 0 for value in table.values()) for table in mismatch}) >= 10   # sign patterns
+    faults = expand(load_campaign(SHIPPED / "robustness-faults.toml"))
+    assert len(faults) == 5 * 8 and {spec.cell["scenario"] for spec in faults} == {
+        "yaw-rate-step", "steering-angle-step", "damping-step", "paper-fig8", "yaw-rate-ramp"}
 
 
 def test_expansion_is_deterministic_and_ids_are_stable(tmp_path):
