@@ -54,6 +54,8 @@ REQUIRED_SIGNALS: Mapping[str, Mapping[str, str]] = MappingProxyType({
 })
 #: Messages whose samples the filters integrate: a period without a new good frame of each is coasted.
 MEASUREMENT_MESSAGES = frozenset({"SasSteering", "SasTorque", "YrsYawRate", "InsSideslip"})
+#: The message of the torque command u[k]: fresh alone, it still feeds a coasted period's prediction.
+TORQUE_MESSAGE = "SasTorque"
 ECU_NODE = "SBW_ECU"
 #: Tolerance of the timeout comparison [s]: above the rounding of tick times on an epoch time
 #: base (a replayed log: t0 + k * period, ~1.8e9 s, spacing 2.4e-7 s), far below a period.
@@ -260,18 +262,21 @@ class InputReceiver:
         values: dict[str, float] = {}
         valid = True
         fresh = True
+        torque_fresh = False
         for name, fields in self._fields:
             rx = self.messages[name]
             rx.supervise(now_s, counters)
             valid = valid and rx.valid
             if name in MEASUREMENT_MESSAGES:
                 fresh = fresh and rx.fresh
+            if name == TORQUE_MESSAGE:
+                torque_fresh = rx.fresh and rx.valid
             rx.fresh = False
             data = rx.values
             for index, field in fields:
                 values[field] = math.nan if data is None else float(data[index])
         sideslip_valid = values.pop("sideslip_valid") == 1.0
-        return EcuInputs(valid=valid and sideslip_valid, fresh=fresh, **values)
+        return EcuInputs(valid=valid and sideslip_valid, fresh=fresh, torque_fresh=torque_fresh, **values)
 
     def flags(self) -> dict[str, tuple[bool, bool, bool]]:
         """``{message: (timeout, crc_error, counter_error)}`` of the current period."""

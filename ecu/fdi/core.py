@@ -49,8 +49,9 @@ class ObserverStatus(enum.IntEnum):
 @dataclasses.dataclass(frozen=True)
 class EcuInputs:
     """Decoded inputs of one period, SI units; ``valid`` is False when any is stale or bad,
-    ``fresh`` False when a required message brought no new frame this period; ``periods`` the
-    periods elapsed since the previous call (> 1 when the loop missed slots)."""
+    ``fresh`` False when a required message brought no new frame this period, ``torque_fresh``
+    False when the torque command's did not (a coasted period still uses a fresh torque);
+    ``periods`` the periods elapsed since the previous call (> 1 when the loop missed slots)."""
 
     sideslip_rad: float
     yaw_rate_rad_per_s: float
@@ -61,6 +62,7 @@ class EcuInputs:
     valid: bool = True
     fresh: bool = True
     periods: int = 1
+    torque_fresh: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,6 +125,7 @@ class EcuCore:
         self._z: np.ndarray | None = None
         self._torque: float | None = None
         self._coasted = 0
+        self._pending = 0
         self._status = ObserverStatus.INIT
         self._last = Verdict({name: FaultState.OK for name in FAULT_NAMES}, dict.fromkeys(FAULT_NAMES, 0.0), (),
                              False, ())
@@ -164,7 +167,8 @@ class EcuCore:
         if math.isfinite(speed) and speed > 1.0:
             self.speed_m_per_s = speed
         if not (inputs.valid and finite and inputs.fresh):
-            return self._coast(held=not (inputs.valid and finite))
+            known = inputs.torque_fresh and math.isfinite(inputs.torque_command_n_m)
+            return self._coast(not (inputs.valid and finite), float(inputs.torque_command_n_m) if known else None)
         self._coasted = 0
         self._select_observer(self.speed_m_per_s)
         if self._z is None or not self.diagnosis.started:
@@ -179,12 +183,16 @@ class EcuCore:
         elif inputs.periods > 1:
             # the loop missed slots: the samples' spacing is unknown, so the state estimates are
             # re-anchored on this measurement (faults, nuisance and decisions carry over)
+            self._pending = 0
             self.diagnosis.reanchor(y)
             self._z = self.observer.initial_state(y)
             z = self._z
             z_next, sliding = self.observer.advance(z, torque, friction, y)
             status = ObserverStatus.SLIDING if sliding else ObserverStatus.REACHING
         else:
+            if self._pending:
+                z = self._catch_up(torque)
+                z_next, sliding = self.observer.advance(z, torque, self.model.friction_torque(float(z[3])), y)
             # the torque is sampled, not held: over the period it moves from u[k-1] to u[k]
             self._last = self.diagnosis.step(y, 0.5 * (self._torque + torque), self.speed_m_per_s)
             status = ObserverStatus.SLIDING if sliding else ObserverStatus.REACHING
@@ -198,24 +206,55 @@ class EcuCore:
         return EcuOutputs(dict(last.states), dict(last.magnitudes), last.candidates, status,
                           estimate, last.detected, virtual)
 
-    def _coast(self, held: bool) -> EcuOutputs:
+    def _coast(self, held: bool, torque_n_m: float | None = None) -> EcuOutputs:
         """Inputs missing or invalid: predict through a short gap, hold (and restart later) beyond.
 
-        The status is ``HOLDING`` while an input is invalid (or the gap outlasts the coast), else
-        the last status (a period without a new sample is not an input fault)."""
+        The prediction of a coasted period uses its mean torque when its torque command arrived
+        (``torque_n_m``: a frame of another message was lost).  When the torque command itself
+        was lost the prediction waits (:meth:`_catch_up`): it runs, on the torque interpolated
+        between the last known command and the next, once that one arrives -- a held torque
+        lags a moving command, and the lag looks like a steering fault to the filters.  The
+        status is ``HOLDING`` while an input is invalid (or the gap outlasts the coast), else the
+        last status (a period without a new sample is not an input fault)."""
         last = self._last
         if self.diagnosis.started and self._torque is not None and self._coasted < self._max_coast:
             self._coasted += 1
-            self.diagnosis.coast(self._torque, self.speed_m_per_s)
-            if self._z is not None:
-                u = np.array([self._torque, self.model.friction_torque(self._z[3])])
-                self._z = self.observer.design.model.phi @ self._z + self.observer.design.model.gamma @ u
+            if torque_n_m is None:
+                self._pending += 1
+            else:
+                if self._pending:
+                    self._catch_up(torque_n_m)
+                self._predict(0.5 * (self._torque + torque_n_m))   # u moves from u[k-1] to u[k]
+                self._torque = torque_n_m
         else:
             self.diagnosis.started = False
             self._z = None
             self._torque = None
+            self._pending = 0
             held = True
         status = ObserverStatus.HOLDING if held else self._status
         estimate = (0.0, 0.0, 0.0, 0.0) if held or self._z is None else tuple(float(v) for v in self._z)
         return EcuOutputs(dict(last.states), dict(last.magnitudes), last.candidates, status, estimate,
                           last.detected)
+
+    def _predict(self, torque_n_m: float) -> None:
+        """One coasted period under the mean torque ``torque_n_m``: filters and observer predict."""
+        self.diagnosis.coast(torque_n_m, self.speed_m_per_s)
+        if self._z is not None:
+            u = np.array([torque_n_m, self.model.friction_torque(self._z[3])])
+            self._z = self.observer.design.model.phi @ self._z + self.observer.design.model.gamma @ u
+
+    def _catch_up(self, torque_n_m: float) -> np.ndarray:
+        r"""The ``m`` coasted periods whose torque command was lost, predicted now that ``u[k]`` =
+        ``torque_n_m`` is known: ``u`` interpolated linearly from the last known command ``u[k-m-1]``,
+
+        .. math:: \bar u_j = u_{k-m-1} + \frac{j - 1/2}{m + 1} (u_k - u_{k-m-1}), \quad j = 1..m,
+
+        after which ``u[k-1]`` is the interpolated command.  Returns the observer state."""
+        m, before = self._pending, self._torque
+        change = torque_n_m - before
+        for j in range(1, m + 1):
+            self._predict(before + (j - 0.5) / (m + 1) * change)
+        self._torque = before + m / (m + 1) * change
+        self._pending = 0
+        return self._z

@@ -1,0 +1,94 @@
+"""Frames lost on the bus (a CAN log with holes, as a real capture has them): the verdicts of
+``sbw-ecu replay`` stay those of the lossless log, against the plant's truth.
+
+Each sensor frame of a bus-lockstep capture is dropped with a seeded probability (the truth
+frames stay: the replay scores against them).  A period without all four measurement frames is
+coasted; the torque command of a coasted period is used when it arrived, and when it was lost
+the prediction waits for the next command and runs on the interpolated torque
+(:meth:`ecu.fdi.core.EcuCore._catch_up`).  Holding the last torque instead made a fault-free
+random-steering drive confirm a damping fault: the held command lags the real one, and the lag
+looks like a steering fault.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import random
+
+import pytest
+
+from ecu.calibration import load_calibration
+from ecu.replay import replay
+from plant.scenario import load_scenario
+from sbwbus.codec import load_database
+from sbwbus.dbc import DEFAULT_DBC_PATH
+from sbwsim.buslockstep import run_bus_lockstep
+
+PERIOD = 0.01
+SENSOR_IDS = {"SasSteering": "100", "SasTorque": "101", "YrsYawRate": "110", "InsSideslip": "120",
+              "InsSpeed": "121"}
+ALL = tuple(SENSOR_IDS.values())
+
+
+@pytest.fixture(scope="module")
+def codec():
+    return load_database(DEFAULT_DBC_PATH)
+
+
+@pytest.fixture(scope="module")
+def captures(tmp_path_factory):
+    """bus.log of a 60-s fault-free random-steering drive and of paper-fig8, 10 ms."""
+    logs = {}
+    for name, duration in (("random-steer-no-fault", 60.0), ("paper-fig8", None)):
+        out = tmp_path_factory.mktemp(name)
+        scenario = load_scenario(name)
+        if duration is not None:
+            scenario = dataclasses.replace(scenario, duration_s=duration)
+        run_bus_lockstep(scenario, PERIOD, out)
+        logs[name] = out / "bus.log"
+    return logs
+
+
+def lossy(source, target, rate: float, ids: tuple[str, ...], seed: int) -> int:
+    """Copy candump log ``source`` to ``target`` without each frame of ``ids`` with probability
+    ``rate``; return the number dropped."""
+    rng = random.Random(seed)
+    dropped = 0
+    with open(source) as lines, open(target, "w") as out:
+        for line in lines:
+            if line.split()[2].split("#")[0] in ids and rng.random() < rate:
+                dropped += 1
+                continue
+            out.write(line)
+    return dropped
+
+
+def _metrics(log, tmp_path, codec, name: str) -> dict:
+    result = replay(log, tmp_path / name, codec, load_calibration())
+    return result.metrics
+
+
+@pytest.mark.parametrize(("rate", "ids", "seed"), [(0.10, ALL, 1), (0.10, ALL, 2), (0.34, ("101",), 1),
+                                                   (0.34, ("110",), 1)])
+def test_lost_frames_raise_no_false_alarm_on_a_fault_free_drive(captures, tmp_path, codec, rate, ids, seed):
+    log = tmp_path / "lossy.log"
+    dropped = lossy(captures["random-steer-no-fault"], log, rate, ids, seed)
+    assert dropped > 0.8 * rate * len(ids) * 6000
+    metrics = _metrics(log, tmp_path, codec, "out")
+    assert metrics["false_alarms"] == 0, metrics["false_alarm_events"]
+    assert metrics["non_ok_episodes"] == [], metrics["non_ok_episodes"]
+
+
+@pytest.mark.parametrize(("rate", "ids"), [(0.10, ALL), (0.34, ("101",))])
+def test_lost_frames_keep_the_decisions_of_the_lossless_log(captures, tmp_path, codec, rate, ids):
+    clean = _metrics(captures["paper-fig8"], tmp_path, codec, "clean")["faults"][0]
+    log = tmp_path / "lossy.log"
+    lossy(captures["paper-fig8"], log, rate, ids, 1)
+    metrics = _metrics(log, tmp_path, codec, "lossy")
+    (fault,) = metrics["faults"]
+    assert fault["target"] == "cornering_stiffness" and fault["detected"] and fault["isolated"]
+    assert fault["detection_delay_s"] <= clean["detection_delay_s"] + 0.15, (fault, clean)
+    assert fault["isolation_delay_s"] <= clean["isolation_delay_s"] + 0.3, (fault, clean)
+    assert abs(fault["rmse_rel"] - clean["rmse_rel"]) < 0.05, (fault, clean)
+    assert fault["wrong_confirmations"] == 0 and metrics["false_alarms"] == 0
+    assert fault["clear_delay_s"] is not None and fault["clear_delay_s"] <= clean["clear_delay_s"] + 0.5
