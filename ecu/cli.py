@@ -47,15 +47,15 @@ from sbwbus.clock import Clock, MonotonicClock
 from sbwbus.codec import Codec, load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH
 from sbwbus.node import plan_bus, run_node
-from sbwbus.shell import OneLineArgumentParser, exit_status, parse_args, positive_seconds, say
+from sbwbus.shell import OneLineArgumentParser, positive_seconds, run_main, say
 
 PROG = "sbw-ecu"
 
 
 def main(argv: Sequence[str] | None = None, *, clock: Clock | None = None) -> int:
     """Run ``sbw-ecu``; return the exit status.  ``clock`` is for tests (default real time)."""
-    args = list(sys.argv[1:] if argv is None else argv)
-    return exit_status(lambda: _main(args, clock or MonotonicClock()), PROG)
+    return run_main(PROG, build_parser, lambda namespace, _argv: _main(namespace, clock or MonotonicClock()),
+                    argv)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -86,10 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _main(args: list[str], clock: Clock) -> int:
-    namespace = parse_args(build_parser(), args)
-    if isinstance(namespace, int):
-        return namespace
+def _main(namespace: argparse.Namespace, clock: Clock) -> int:
     if namespace.command == "replay":
         return _replay(namespace)
     return _run(namespace, clock)

@@ -16,6 +16,7 @@ from sbwbus.blas import limit_threads
 
 limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
 
+import argparse
 import dataclasses
 import sys
 from collections.abc import Sequence
@@ -28,15 +29,14 @@ from sbwbus.clock import Clock, MonotonicClock
 from sbwbus.codec import load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH
 from sbwbus.node import plan_bus, run_node
-from sbwbus.shell import OneLineArgumentParser, exit_status, parse_args, positive_seconds, say, seed_value
+from sbwbus.shell import OneLineArgumentParser, positive_seconds, run_main, say, seed_value
 
 PROG = "sbw-plant"
 
 
 def main(argv: Sequence[str] | None = None, *, clock: Clock | None = None) -> int:
     """Run ``sbw-plant``; return the exit status.  ``clock`` is for tests (default real time)."""
-    args = list(sys.argv[1:] if argv is None else argv)
-    return exit_status(lambda: _run(args, clock or MonotonicClock()), PROG)
+    return run_main(PROG, build_parser, lambda namespace, _argv: _run(namespace, clock or MonotonicClock()), argv)
 
 
 def build_parser() -> OneLineArgumentParser:
@@ -57,10 +57,7 @@ def build_parser() -> OneLineArgumentParser:
     return parser
 
 
-def _run(args: list[str], clock: Clock) -> int:
-    namespace = parse_args(build_parser(), args)
-    if isinstance(namespace, int):
-        return namespace
+def _run(namespace: argparse.Namespace, clock: Clock) -> int:
     codec = load_database(namespace.dbc, require=plant_requirements(namespace.truth))
     scenario = load_scenario(namespace.scenario)
     if namespace.seed is not None:

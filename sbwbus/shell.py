@@ -1,7 +1,10 @@
 """The command-line shell every ``sbw-*`` program shares, written once.
 
+- :func:`run_main`: the skeleton of every main: parse the command line with a
+  :class:`OneLineArgumentParser`, run the program's body, map its errors to exit codes;
 - :func:`exit_status` runs a CLI body: :class:`~sbwbus.errors.ConfigError` is exit 2 and
-  :class:`~sbwbus.errors.BusOpenError` exit 3, each one line ``prog: error: ...`` on stderr;
+  :class:`~sbwbus.errors.BusOpenError` exit 3 (a program adds its own, e.g. ``sbw-campaign``'s
+  unreachable scheduler), each one line ``prog: error: ...`` on stderr;
 - :class:`OneLineArgumentParser`: ``argparse`` whose usage errors are a ConfigError (one line,
   exit 2) instead of the usage text; :func:`parse_args` returns ``--help``'s exit status instead
   of raising ``SystemExit``;
@@ -34,10 +37,15 @@ def say(prog: str, text: str) -> None:
     sys.stderr.flush()
 
 
-def exit_status(run: Callable[[], int], prog: str) -> int:
-    """Run a CLI body; map :class:`ConfigError` to exit 2 and :class:`BusOpenError` to exit 3,
-    each with one line ``prog: error: ...`` on stderr.  python-can's own warnings are routed
-    to stderr as one line each (:func:`~sbwbus.busopen.route_python_can_log`)."""
+#: More errors a program maps to exit codes: (exception class, exit status) pairs.
+ExitStatuses = Sequence[tuple[type[Exception], int]]
+
+
+def exit_status(run: Callable[[], int], prog: str, more: ExitStatuses = ()) -> int:
+    """Run a CLI body; map :class:`ConfigError` to exit 2, :class:`BusOpenError` to exit 3 and
+    each exception class of ``more`` to its status, each with one line ``prog: error: ...`` on
+    stderr.  python-can's own warnings are routed to stderr as one line each
+    (:func:`~sbwbus.busopen.route_python_can_log`)."""
     route_python_can_log(prog)
     try:
         return run()
@@ -45,8 +53,29 @@ def exit_status(run: Callable[[], int], prog: str) -> int:
         message, status = error, 2
     except BusOpenError as error:
         message, status = error, 3
+    except tuple(kind for kind, _ in more) as error:
+        message, status = error, next(code for kind, code in more if isinstance(error, kind))
     say(prog, f"error: {message}")
     return status
+
+
+#: The body of a main: the parsed flags and the command line (e.g. to record it) -> exit status.
+MainBody = Callable[[argparse.Namespace, list[str]], int]
+
+
+def run_main(prog: str, build_parser: Callable[[], argparse.ArgumentParser], body: MainBody,
+             argv: Sequence[str] | None = None, more: ExitStatuses = ()) -> int:
+    """The skeleton of every main, written once: parse ``argv`` (default ``sys.argv[1:]``) with
+    ``build_parser()`` (a :class:`OneLineArgumentParser`), run ``body(namespace, argv)`` and
+    return its exit status, all under :func:`exit_status` (a bad flag or a ConfigError is exit 2
+    with one line on stderr, ``more`` as there); ``--help`` is exit 0 without running the body."""
+    args = list(sys.argv[1:] if argv is None else argv)
+
+    def run() -> int:
+        namespace = parse_args(build_parser(), args)
+        return namespace if isinstance(namespace, int) else body(namespace, args)
+
+    return exit_status(run, prog, more)
 
 
 class OneLineArgumentParser(argparse.ArgumentParser):
