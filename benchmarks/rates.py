@@ -65,10 +65,11 @@ from ecu.fdi.bank import hypotheses
 from ecu.fdi.core import CoreTuning
 from ecu.fdi.decision import Thresholds
 from plant.scenario import load_scenario, scenario_with, sign_patterns
-from sbwbus.shell import positive_int
-from sbwsim.cli import OneLineParser
+from sbwbus.errors import ConfigError
+from sbwbus.shell import OneLineArgumentParser, positive_int, run_main
 from sbwsim.lockstep import run_lockstep
 
+PROG = "python -m benchmarks.rates"
 PERIOD_S = 0.01
 CONFIDENCE = 0.95
 FA, MI = "false_alarm", "mis_isolation"
@@ -645,9 +646,9 @@ def _cost(spec: RunSpec) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog="python -m benchmarks.rates",
-                           description="Monte-Carlo benchmark: achieved against declared false-alarm and "
-                                       "mis-isolation rates.")
+    parser = OneLineArgumentParser(prog=PROG,
+                                   description="Monte-Carlo benchmark: achieved against declared false-alarm and "
+                                               "mis-isolation rates.")
     parser.add_argument("--quick", action="store_true", help="a few minutes: short runs, one seed, a subset")
     parser.add_argument("--jobs", type=positive_int, default=2, metavar="N", help="worker processes (default 2)")
     parser.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "rates.json", metavar="PATH",
@@ -660,14 +661,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser().parse_args(argv)
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
     if args.render_only:
         try:
             document = json.loads(args.json.read_text(encoding="utf-8"))
         except (OSError, ValueError) as error:
-            print(f"benchmarks.rates: --json = {str(args.json)!r}: cannot read: {error}", file=sys.stderr)
-            return 2
+            raise ConfigError(f"--json = {str(args.json)!r}: cannot read: {error}", "<flag --json>") from None
         args.doc.parent.mkdir(parents=True, exist_ok=True)
         args.doc.write_text(markdown(document), encoding="utf-8")
         print(console(document))

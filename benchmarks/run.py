@@ -5,7 +5,7 @@ process pool), then the speed benchmarks on the otherwise idle process, prints b
 writes ``benchmarks/results.json``, ``docs/benchmarks.md`` and the PNG figures.  ``--quick``
 (about a minute): 2 seeds of yaw-rate-step, paper-fig8, paper-fig9-11 and no-fault-60s at 10 ms,
 2 s real-time loops, a 20 s replay log and 1 simulated minute of RSS.  Exit 0 even when targets
-fail (they are printed, not enforced); 2 on a bad flag.  ``--render-only`` rewrites the page
+fail (they are printed, not enforced); 2 on a bad flag (one line on stderr).  ``--render-only`` rewrites the page
 from an existing ``--out`` (after a change of the page layout) without running anything.
 """
 
@@ -31,10 +31,12 @@ from benchmarks.report import ROOT, console, machine_info, read_json, write_json
 from benchmarks.speed import run_speed
 from benchmarks.sweep import MULTIPLIERS, summarize_sweep
 from benchmarks.tables import summarize_detection
-from sbwbus.shell import positive_int
-from sbwsim.cli import OneLineParser, StderrProgress
+from sbwbus.errors import ConfigError
+from sbwbus.shell import OneLineArgumentParser, positive_int, run_main
+from sbwsim.cli import StderrProgress
 from sbwsim.quality import DEFAULT_SCENARIOS
 
+PROG = "python -m benchmarks.run"
 QUICK_SCENARIOS = ("yaw-rate-step", "paper-fig8", "paper-fig9-11", "no-fault-60s")
 FULL_SEEDS, QUICK_SEEDS = 20, 2
 METHOD_TEXT = MappingProxyType({
@@ -53,7 +55,7 @@ METHOD_TEXT = MappingProxyType({
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog="python -m benchmarks.run", description="Speed and detection benchmarks.")
+    parser = OneLineArgumentParser(prog=PROG, description="Speed and detection benchmarks.")
     parser.add_argument("--quick", action="store_true", help="under a minute: fewer scenarios, seeds, seconds")
     parser.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, metavar="N",
                         help="worker processes for the detection runs (default: CPU count)")
@@ -73,14 +75,15 @@ def plan_for(quick: bool, jobs: int, seeds: int | None) -> DetectionPlan:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser().parse_args(argv)
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
     if args.render_only:
         try:
             document = read_json(args.out)
         except (OSError, ValueError) as error:
-            print(f"benchmarks: --out = {str(args.out)!r}: cannot read: {error}", file=sys.stderr)
-            return 2
+            raise ConfigError(f"--out = {str(args.out)!r}: cannot read: {error}", "<flag --out>") from None
         write_markdown(document, args.doc)
         print(console(document))
         return 0

@@ -5,7 +5,8 @@ cantools' ``decode_message``, lockstep, ``EcuApp.tick`` next to the virtual-bus 
 loops, replay, memory) without the detection comparison of :mod:`benchmarks.run`, so a full speed
 run takes minutes: every figure is printed next to its target, with the machine's load average
 (other work on a shared machine skews the timings).  Writes ``benchmarks/speed.json`` and
-``docs/speed.md``.  Exit 0 whether or not targets pass (they are reported, not enforced).
+``docs/speed.md``.  Exit 0 whether or not targets pass (they are reported, not enforced); 2 on a
+bad flag (one line on stderr).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from sbwbus.blas import limit_threads
 
 limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
 
+import argparse
 import json
 import os
 import shlex
@@ -26,7 +28,9 @@ from benchmarks.report import ROOT, machine_info
 from benchmarks.speed import run_speed
 from ecu.calibration import load_calibration
 from ecu.fdi.core import EcuCore
-from sbwsim.cli import OneLineParser
+from sbwbus.shell import OneLineArgumentParser, run_main
+
+PROG = "python -m benchmarks.speedtable"
 
 
 def _value(row: dict) -> str:
@@ -54,13 +58,19 @@ def format_rows(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    parser = OneLineParser(prog="python -m benchmarks.speedtable", description="The speed table alone.")
+def build_parser() -> OneLineArgumentParser:
+    parser = OneLineArgumentParser(prog=PROG, description="The speed table alone.")
     parser.add_argument("--quick", action="store_true", help="shorter loops and logs (about a minute)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "speed.json", metavar="PATH")
     parser.add_argument("--doc", type=Path, default=ROOT / "docs" / "speed.md", metavar="PATH")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
     started = time.perf_counter()
     machine = machine_info()
     load_before = os.getloadavg()
@@ -69,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="sbw-speed-") as work:
         rows = run_speed(templates, args.quick, Path(work),
                          progress=lambda text: print(f"benchmarks: {text}", file=sys.stderr, flush=True))
-    command = shlex.join(["python", "-m", "benchmarks.speedtable", *argv])
+    command = shlex.join([*PROG.split(), *argv])
     document = {"command": command, "machine": machine,
                 "load_average": {"before": [round(x, 2) for x in load_before],
                                  "after": [round(x, 2) for x in os.getloadavg()]},

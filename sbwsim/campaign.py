@@ -8,9 +8,9 @@ finished batch to ``DIR/runs/`` as a Parquet partition (:mod:`sbwsim.campaignsto
 (:mod:`sbwsim.campaignreport`): ``report.md``, ``cells.json`` and the PNG plots.  Progress
 (runs done, rate, ETA) goes to stderr, one summary line to stdout.
 
-Exit status: 0 done; 1 a batch failed on every retry (its error on stderr); 2 bad campaign
-file, flag or ``--out`` (one line naming the file or flag, the key and the value); 3 the
-scheduler cannot be reached.
+Exit status: 0 done; 1 a batch failed on every retry; 2 bad campaign file, flag or ``--out``
+(naming the file or flag, the key and the value); 3 the scheduler cannot be reached: each one
+line ``sbw-campaign: error: ...`` on stderr (:func:`sbwbus.shell.run_main`).
 """
 
 from __future__ import annotations
@@ -27,14 +27,21 @@ from pathlib import Path
 
 from distributed import KilledWorker
 
-from sbwbus.errors import ConfigError
-from sbwbus.shell import positive_int
+from sbwbus.errors import ConfigError, SbwError
+from sbwbus.shell import OneLineArgumentParser, positive_int, run_main
 from sbwsim.campaigncluster import ClusterError, campaign_client, check_scheduler_address, describe
 from sbwsim.campaignreport import write_report
 from sbwsim.campaignrun import Progress, execute
 from sbwsim.campaignspec import Campaign, RunSpec, expand, load_campaign, specs_digest
 from sbwsim.campaignstore import CampaignStore
-from sbwsim.cli import OneLineParser, check_period
+from sbwsim.cli import check_period
+
+
+PROG = "sbw-campaign"
+
+
+class BatchFailed(SbwError):
+    """A batch of runs failed on every retry (its workers died; CLI exit 1)."""
 
 
 def worker_count(text: str) -> int:
@@ -50,7 +57,7 @@ def worker_count(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the ``sbw-campaign`` argument parser."""
-    parser = OneLineParser(prog="sbw-campaign", description="Run a fault-injection campaign on Dask.")
+    parser = OneLineArgumentParser(prog=PROG, description="Run a fault-injection campaign on Dask.")
     parser.add_argument("campaign", type=Path, metavar="CAMPAIGN.toml", help="campaign file")
     parser.add_argument("--out", type=Path, metavar="DIR", help="result store (default out/campaign-<name>)")
     where = parser.add_mutually_exclusive_group()
@@ -94,38 +101,29 @@ def prepare(args: argparse.Namespace) -> tuple[Campaign, list[RunSpec], Campaign
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``sbw-campaign``; returns the exit status."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser().parse_args(argv)
+    return run_main(PROG, build_parser, _main, argv, more=((ClusterError, 3), (BatchFailed, 1)))
+
+
+def _main(args: argparse.Namespace, _argv: list[str]) -> int:
     started = time.perf_counter()
-    try:
-        if args.scheduler is not None:
-            check_scheduler_address(args.scheduler)
-        campaign, specs, store = prepare(args)
-    except ConfigError as error:
-        print(f"sbw-campaign: {error}", file=sys.stderr)
-        return 2
+    if args.scheduler is not None:
+        check_scheduler_address(args.scheduler)
+    campaign, specs, store = prepare(args)
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     batch_size = args.batch_size or campaign.batch_size
     done_before = len(store.finished_ids() & {spec.run_id for spec in specs})
     try:
         with campaign_client(workers, args.scheduler, args.dashboard) as client:
-            print(f"sbw-campaign: {campaign.name}: {len(specs)} runs, {done_before} finished earlier, batches of "
+            print(f"{PROG}: {campaign.name}: {len(specs)} runs, {done_before} finished earlier, batches of "
                   f"{batch_size} on {describe(client)} -> {store.directory}", file=sys.stderr, flush=True)
-            progress = Progress("sbw-campaign", len(specs), done_before)
+            progress = Progress(PROG, len(specs), done_before)
             ran = execute(specs, store, batch_size, client, progress)
-    except ConfigError as error:
-        print(f"sbw-campaign: {error}", file=sys.stderr)
-        return 2
-    except ClusterError as error:
-        print(f"sbw-campaign: error: {error}", file=sys.stderr)
-        return 3
     except KilledWorker as error:
-        print(f"sbw-campaign: error: a batch failed: {type(error).__name__}: {error}", file=sys.stderr)
-        return 1
+        raise BatchFailed(f"a batch failed: {type(error).__name__}: {error}") from None
     wall = time.perf_counter() - started
     report = write_report(store, campaign, specs) if args.report else None
     where = f"; report {report}" if report else ""
-    print(f"sbw-campaign: {campaign.name}: {ran} runs in {wall:.1f} s ({done_before} earlier), "
+    print(f"{PROG}: {campaign.name}: {ran} runs in {wall:.1f} s ({done_before} earlier), "
           f"{len(store.partitions())} partitions in {store.runs}{where}")
     return 0
 

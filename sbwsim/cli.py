@@ -10,7 +10,8 @@ Writes ``DIR/trace.csv``, ``DIR/metrics.json`` and, unless ``--no-plots``, ``DIR
 and ``DIR/faults.png``; DIR defaults to ``out/<scenario>-<period ms>ms``.  Prints progress on
 stderr for long runs and one summary line on stdout.
 
-Exit status: 0 done, 2 bad scenario, calibration or flag (one line on stderr), 3 bus error.
+Exit status: 0 done, 2 bad scenario, calibration or flag, 3 bus error (each one line
+``sbw-sim: error: ...`` on stderr, as ``sbw-ecu``: :func:`sbwbus.shell.run_main`).
 """
 
 from __future__ import annotations
@@ -29,22 +30,16 @@ from typing import TextIO
 from ecu.calibration import EcuCalibration, load_calibration
 from ecu.fdi.core import CoreTuning, EcuCore
 from plant.scenario import load_scenario
-from sbwbus.errors import BusOpenError, ConfigError
-from sbwbus.shell import positive_seconds, seed_value
+from sbwbus.errors import ConfigError
+from sbwbus.shell import OneLineArgumentParser, positive_seconds, run_main, seed_value
 from sbwsim.buslockstep import run_bus_lockstep
 from sbwsim.lockstep import Trace, run_lockstep
 from sbwsim.plots import plot_faults, plot_states
 from sbwsim.traceio import write_metrics_json, write_trace_csv
 
+PROG = "sbw-sim"
 #: Runs of at least this many periods report progress on stderr.
 LONG_RUN_STEPS = 3000
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """Argument parser whose usage errors are one line on stderr (exit status 2)."""
-
-    def error(self, message: str) -> None:  # noqa: D102 - argparse hook
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 class StderrProgress:
@@ -97,8 +92,8 @@ def name_list(text: str) -> tuple[str, ...]:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the ``sbw-sim`` argument parser."""
-    parser = OneLineParser(prog="sbw-sim", description="Run one scenario with the plant and the ECU; "
-                                                       "write trace, metrics and plots.")
+    parser = OneLineArgumentParser(prog=PROG, description="Run one scenario with the plant and the ECU; "
+                                                          "write trace, metrics and plots.")
     parser.add_argument("scenario", metavar="SCENARIO", help="shipped scenario name or path to a .toml file")
     parser.add_argument("--period", type=positive_seconds, default=0.01, metavar="S",
                         help="ECU period [s] (default 0.01)")
@@ -163,33 +158,28 @@ def summary_line(metrics: dict, out_dir: Path) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``sbw-sim``; returns the exit status."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser().parse_args(argv)
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
+    scenario = load_scenario(args.scenario)
+    if args.seed is not None:
+        scenario = dataclasses.replace(scenario, seed=args.seed)
+    calibration = load_calibration(args.calibration) if args.calibration is not None else None
+    check_period(args.period, calibration)
+    out_dir = args.out if args.out is not None else default_out_dir(scenario.name, args.period)
     try:
-        scenario = load_scenario(args.scenario)
-        if args.seed is not None:
-            scenario = dataclasses.replace(scenario, seed=args.seed)
-        calibration = load_calibration(args.calibration) if args.calibration is not None else None
-        check_period(args.period, calibration)
-        out_dir = args.out if args.out is not None else default_out_dir(scenario.name, args.period)
-        try:
-            out_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as error:
-            raise ConfigError(f"--out = {str(out_dir)!r}: cannot create directory: "
-                              f"{error.strerror}", "<flag --out>") from None
-        steps = scenario.duration_s / args.period
-        progress = StderrProgress(f"sbw-sim: {scenario.name}", sys.stderr) if steps >= LONG_RUN_STEPS else None
-        trace = run(args, scenario, calibration, out_dir, progress)
-    except ConfigError as error:
-        print(f"sbw-sim: {error}", file=sys.stderr)
-        return 2
-    except BusOpenError as error:
-        print(f"sbw-sim: cannot open the bus: {error}", file=sys.stderr)
-        return 3
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ConfigError(f"--out = {str(out_dir)!r}: cannot create directory: "
+                          f"{error.strerror}", "<flag --out>") from None
+    steps = scenario.duration_s / args.period
+    progress = StderrProgress(f"{PROG}: {scenario.name}", sys.stderr) if steps >= LONG_RUN_STEPS else None
+    trace = run(args, scenario, calibration, out_dir, progress)
     if progress is not None:
         progress.done()
     write_trace_csv(trace, out_dir / "trace.csv")
-    metrics = write_metrics_json(trace.metrics(), shlex.join(["sbw-sim", *argv]), out_dir / "metrics.json")
+    metrics = write_metrics_json(trace.metrics(), shlex.join([PROG, *argv]), out_dir / "metrics.json")
     if args.plots:
         plot_states(trace, out_dir / "states.png")
         plot_faults(trace, out_dir / "faults.png")

@@ -10,7 +10,8 @@ table), the flags override them, and the runs go through the campaign engine
 processes, stored in a temporary directory -- the same runner as ``sbw-campaign``.  Prints a
 row per (scenario, period, fault) and a PASS/FAIL/SKIP (INFO for report-only) line per
 :data:`TARGETS` entry, each value next to its bound; writes all of it with the raw per-run
-metrics to JSON.  Exit 0 even when targets fail; 2 on a bad flag or scenario.
+metrics to JSON.  Exit 0 even when targets fail; 2 on a bad flag, scenario or ``--json`` (one line
+``sbw-quality: error: ...`` on stderr, :func:`sbwbus.shell.run_main`).
 
 A run that never detects (isolates, clears) a fault counts as an infinite delay: a delay median
 (p90) is None ("never", JSON ``null``) once over half (10 %) of the runs missed it.  Clearing
@@ -39,7 +40,6 @@ import os
 import platform
 import shlex
 import subprocess
-import sys
 import tempfile
 import time
 import tomllib
@@ -49,15 +49,16 @@ import numpy as np
 
 from plant.scenario import SCENARIO_DIR, list_scenarios, load_scenario
 from sbwbus.errors import ConfigError
-from sbwbus.shell import positive_int, positive_seconds
+from sbwbus.shell import OneLineArgumentParser, positive_int, positive_seconds, run_main
 from sbwsim.campaigncluster import campaign_client
 from sbwsim.campaignrun import Progress, execute, fair_batch_size
 from sbwsim.campaignspec import (Campaign, RunSpec, Target, expand, load_campaign, run_body, run_id,
                                  scenario_table, specs_digest)
 from sbwsim.campaignstore import CampaignStore
-from sbwsim.cli import OneLineParser, check_period, name_list, period_list
+from sbwsim.cli import check_period, name_list, period_list
 from sbwsim.virtualsensors import format_virtual, summarize_virtual
 
+PROG = "sbw-quality"
 #: The shipped campaign file of the suite: scenarios (with their -clean twins), seeds, periods,
 #: ``[quick]`` and the ``[[target]]`` table.
 QUALITY_CAMPAIGN = Path(__file__).resolve().parent / "campaigns" / "quality.toml"
@@ -425,7 +426,7 @@ def git_commit() -> str | None:
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the ``sbw-quality`` argument parser."""
-    parser = OneLineParser(prog="sbw-quality", description="Benchmark the ECU over scenarios, seeds and periods.")
+    parser = OneLineArgumentParser(prog=PROG, description="Benchmark the ECU over scenarios, seeds and periods.")
     parser.add_argument("--quick", action="store_true",
                         help=f"{QUICK_SEEDS} seeds, 10 ms, scenarios {','.join(QUICK_SCENARIOS)}")
     parser.add_argument("--seeds", type=positive_int, metavar="N", help=f"seeds 1..N (default {DEFAULT_SEEDS})")
@@ -516,43 +517,39 @@ def _machine() -> dict:
     return {"platform": platform.platform(), "python": platform.python_version(), "cpu_count": os.cpu_count()}
 
 
-def _write_json(path: Path, document: dict) -> bool:
+def _write_json(path: Path, document: dict) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(document, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     except OSError as error:
-        print(f"sbw-quality: --json = {str(path)!r}: cannot write: {error.strerror}", file=sys.stderr)
-        return False
-    return True
+        raise ConfigError(f"--json = {str(path)!r}: cannot write: {error.strerror}", "<flag --json>") from None
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``sbw-quality``; returns the exit status."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
     if args.mismatch_sweep:
         clash = [flag for flag, value in (("--quick", args.quick), ("--seeds", args.seeds),
                                           ("--scenarios", args.scenarios)) if value]
         if clash:
-            parser.error(f"--mismatch-sweep cannot be combined with {', '.join(clash)} (use --sweep-seeds)")
+            raise ConfigError(f"--mismatch-sweep cannot be combined with {', '.join(clash)} (use --sweep-seeds)",
+                              "command line")
         return sweep_main(args, argv)
     if args.sweep_duration is not None or args.sweep_seeds is not None:
-        parser.error("--sweep-duration and --sweep-seeds need --mismatch-sweep")
+        raise ConfigError("--sweep-duration and --sweep-seeds need --mismatch-sweep", "command line")
     seeds = args.seeds or (QUICK_SEEDS if args.quick else DEFAULT_SEEDS)
     periods = args.periods or ((0.01,) if args.quick else DEFAULT_PERIODS)
     sources = expand_scenarios(list(args.scenarios or (QUICK_SCENARIOS if args.quick else DEFAULT_SCENARIOS)))
     json_path = args.json or Path("out/quality.json")
     started = time.perf_counter()
-    try:
-        for source in sources:
-            load_scenario(source)
-        for period in periods:
-            check_period(period, flag="--periods")
-        records = run_all(sources, periods, seeds, args.jobs)
-    except ConfigError as error:
-        print(f"sbw-quality: {error}", file=sys.stderr)
-        return 2
+    for source in sources:
+        load_scenario(source)
+    for period in periods:
+        check_period(period, flag="--periods")
+    records = run_all(sources, periods, seeds, args.jobs)
     wall = time.perf_counter() - started
     rows = summarize(records)
     results = evaluate(TARGETS, rows)
@@ -562,11 +559,12 @@ def main(argv: list[str] | None = None) -> int:
         print("", "virtual sensors (EcuVirtualSensors) against the plant's truth, rms:", format_virtual(virtual),
               sep="\n")
     print(f"\n{verdict_counts(results)}; {len(records)} runs in {wall:.1f} s with {args.jobs} jobs -> {json_path}")
-    document = {"command": shlex.join(["sbw-quality", *argv]), "git_commit": git_commit(), "machine": _machine(),
+    document = {"command": shlex.join([PROG, *argv]), "git_commit": git_commit(), "machine": _machine(),
                 "wall_time_s": round(wall, 3), "jobs": args.jobs, "seeds": list(range(1, seeds + 1)),
                 "periods_s": list(periods), "scenarios": sources, "summary": rows, "targets": results,
                 "virtual_sensors": virtual, "runs": records}
-    return 0 if _write_json(json_path, document) else 2
+    _write_json(json_path, document)
+    return 0
 
 
 def sweep_main(args: argparse.Namespace, argv: list[str]) -> int:
@@ -576,24 +574,21 @@ def sweep_main(args: argparse.Namespace, argv: list[str]) -> int:
     duration = args.sweep_duration or SWEEP_DURATION_S
     json_path = args.json or Path("out/mismatch-sweep.json")
     started = time.perf_counter()
-    try:
-        for period in periods:
-            check_period(period, flag="--periods")
-        runs = sweep_runs(duration, seeds)
-        records = run_sweep(runs, periods, args.jobs)
-    except ConfigError as error:
-        print(f"sbw-quality: {error}", file=sys.stderr)
-        return 2
+    for period in periods:
+        check_period(period, flag="--periods")
+    runs = sweep_runs(duration, seeds)
+    records = run_sweep(runs, periods, args.jobs)
     wall = time.perf_counter() - started
     report = summarize_sweep(records)
     results = evaluate(sweep_targets(periods), report["summary"])
     print(format_sweep(report), "", *map(format_verdict, results), sep="\n")
     print(f"\n{verdict_counts(results)}; {len(records)} runs in {wall:.1f} s with {args.jobs} jobs -> {json_path}")
-    document = {"command": shlex.join(["sbw-quality", *argv]), "git_commit": git_commit(), "machine": _machine(),
+    document = {"command": shlex.join([PROG, *argv]), "git_commit": git_commit(), "machine": _machine(),
                 "wall_time_s": round(wall, 3), "jobs": args.jobs, "mode": SWEEP_SCENARIO,
                 "seeds": list(range(1, seeds + 1)), "periods_s": list(periods),
                 "sweep": {"base": SWEEP_BASE.name, "speeds_m_per_s": list(SWEEP_SPEEDS),
                           "parameters": list(SWEEP_PARAMETERS), "fraction": SWEEP_FRACTION,
                           "duration_s": duration, **report},
                 "summary": [], "targets": results, "runs": records}
-    return 0 if _write_json(json_path, document) else 2
+    _write_json(json_path, document)
+    return 0

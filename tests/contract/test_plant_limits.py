@@ -136,7 +136,7 @@ def overflowing(tmp_path):
 def test_sbw_sim_exits_2_on_a_1e308_s_duration_not_an_overflow_traceback(overflowing, capsys):
     assert sim_cli.main([str(overflowing), "--no-bus", "--no-plots"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == [f"sbw-sim: {overflowing}: duration = 1e+308 is above the limit 86400 s "
+    assert err == [f"sbw-sim: error: {overflowing}: duration = 1e+308 is above the limit 86400 s "
                    f"(one day)"]
 
 

@@ -10,6 +10,7 @@ from scipy import stats
 from benchmarks import rates
 from benchmarks.rates import FA, MI, RunSpec
 from ecu.fdi.decision import DecisionTuning
+from sbwbus.errors import ConfigError
 
 
 # ----------------------------------------------------------------------------- intervals
@@ -236,8 +237,18 @@ def test_parser_defaults(tmp_path):
     assert args.json == rates.ROOT / "benchmarks" / "rates.json" and args.doc == rates.ROOT / "docs" / "rates.md"
     args = rates.build_parser().parse_args(["--quick", "--jobs", "1", "--json", str(tmp_path / "r.json")])
     assert args.quick and args.jobs == 1 and args.json == tmp_path / "r.json"
-    with pytest.raises(SystemExit):
+    with pytest.raises(ConfigError, match="^command line: argument --jobs: must be an integer >= 1, got '0'$"):
         rates.build_parser().parse_args(["--jobs", "0"])
+
+
+def test_bad_flag_is_one_line_exit_2(tmp_path, capsys):
+    assert rates.main(["--jobs", "0", "--json", str(tmp_path / "r.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == [
+        "python -m benchmarks.rates: error: command line: argument --jobs: must be an integer >= 1, got '0'"], err
+    assert not (tmp_path / "r.json").exists()
+    assert rates.main(["--help"]) == 0
+    assert capsys.readouterr().out.startswith("usage: python -m benchmarks.rates ")
 
 
 def test_verdicts_demonstrated_and_significant():
@@ -272,3 +283,5 @@ def test_render_only_rewrites_the_page_from_the_json(tmp_path, capsys):
     page = doc.read_text(encoding="utf-8")
     assert "`paper-fig9-11#1`" in page and "onset + 0.40 s" in page and "FAIL" in capsys.readouterr().out
     assert rates.main(["--render-only", "--json", str(tmp_path / "missing.json"), "--doc", str(doc)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("python -m benchmarks.rates: error: <flag --json>: --json = "), err

@@ -190,3 +190,5 @@ def test_render_only_rewrites_the_page_from_the_json(tmp_path, records, capsys):
     assert main(["--render-only", "--out", str(out), "--doc", str(doc)]) == 0
     assert "## Detection quality" in doc.read_text() and "DETECTION QUALITY" in capsys.readouterr().out
     assert main(["--render-only", "--out", str(tmp_path / "missing.json"), "--doc", str(doc)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("python -m benchmarks.run: error: <flag --out>: --out = "), err

@@ -309,12 +309,36 @@ def test_bad_input_exit_2(argv, tmp_path, capsys):
     assert not (tmp_path / "q.json").exists()
 
 
-@pytest.mark.parametrize("argv", [["--periods", "0.01,abc"], ["--seeds", "0"], ["--jobs", "x"]])
-def test_bad_flags_exit_2(argv, capsys):
-    with pytest.raises(SystemExit) as stop:
-        quality.main(argv)
-    assert stop.value.code == 2
-    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("sbw-quality: error: "), err
+    return lines[0]
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["--periods", "0.01,abc"], "argument --periods: must be a number of seconds > 0, got 'abc'"),
+    (["--seeds", "0"], "argument --seeds: must be an integer >= 1, got '0'"),
+    (["--jobs", "x"], "argument --jobs: must be an integer >= 1, got 'x'")])
+def test_bad_flags_exit_2(argv, named, tmp_path, capsys):
+    assert quality.main([*argv, "--json", str(tmp_path / "q.json")]) == 2
+    assert _one_error_line(capsys) == f"sbw-quality: error: command line: {named}"
+    assert not (tmp_path / "q.json").exists()
+
+
+def test_help_exits_0(capsys):
+    assert quality.main(["--help"]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.startswith("usage: sbw-quality ") and not captured.err
+
+
+def test_unwritable_json_is_one_line_exit_2(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(quality, "run_all", lambda sources, periods, seeds, jobs: [])
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert quality.main(["--quick", "--jobs", "1", "--json", str(blocker / "q.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"sbw-quality: error: <flag --json>: --json = '{blocker / 'q.json'}': cannot write")
 
 
 # ------------------------------------------------------------------------------ mismatch sweep
@@ -468,10 +492,12 @@ def test_help_names_the_sweep_flags():
     assert "--mismatch-sweep" in text and "--sweep-duration" in text and "--sweep-seeds" in text
 
 
-@pytest.mark.parametrize("argv", [["--mismatch-sweep", "--scenarios", "paper-fig8"], ["--mismatch-sweep", "--quick"],
-                                  ["--sweep-seeds", "2"], ["--sweep-duration", "0"]])
-def test_sweep_flag_errors_exit_2(argv, capsys):
-    with pytest.raises(SystemExit) as stop:
-        quality.main(argv)
-    assert stop.value.code == 2
-    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+@pytest.mark.parametrize("argv, named", [
+    (["--mismatch-sweep", "--scenarios", "paper-fig8"], "--mismatch-sweep cannot be combined with --scenarios"),
+    (["--mismatch-sweep", "--quick"], "--mismatch-sweep cannot be combined with --quick"),
+    (["--sweep-seeds", "2"], "--sweep-duration and --sweep-seeds need --mismatch-sweep"),
+    (["--sweep-duration", "0"], "argument --sweep-duration: must be a finite number of seconds > 0, got '0'")])
+def test_sweep_flag_errors_exit_2(argv, named, tmp_path, capsys):
+    assert quality.main([*argv, "--json", str(tmp_path / "q.json")]) == 2
+    assert _one_error_line(capsys).startswith(f"sbw-quality: error: command line: {named}")
+    assert not (tmp_path / "q.json").exists()

@@ -51,9 +51,11 @@ def scenario_file(tmp_path):
 
 
 def _one_error_line(capsys) -> str:
+    """The one line ``sbw-sim: error: ...`` on stderr (the form of sbw-ecu and sbw-plant)."""
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
+    assert lines[0].startswith("sbw-sim: error: "), err
     return lines[0]
 
 
@@ -139,13 +141,28 @@ def test_bad_calibration_exit_2(scenario_file, tmp_path, capsys):
     assert str(calibration) in _one_error_line(capsys)
 
 
-@pytest.mark.parametrize("flags", [["--period", "abc"], ["--period", "-0.01"], ["--period", "nan"],
-                                   ["--seed", "-1"], ["--bus", "--no-bus"], ["--frobnicate"]])
-def test_bad_flags_exit_2(scenario_file, capsys, flags):
-    with pytest.raises(SystemExit) as stop:
-        cli.main([str(scenario_file), *flags])
-    assert stop.value.code == 2
-    _one_error_line(capsys)
+@pytest.mark.parametrize("flags, named", [
+    (["--period", "abc"], "argument --period: must be a number of seconds > 0, got 'abc'"),
+    (["--period", "-0.01"], "argument --period: must be a finite number of seconds > 0, got '-0.01'"),
+    (["--period", "nan"], "argument --period: must be a finite number of seconds > 0, got 'nan'"),
+    (["--seed", "-1"], "argument --seed: must be an integer >= 0, got '-1'"),
+    (["--bus", "--no-bus"], "argument --no-bus: not allowed with argument --bus"),
+    (["--frobnicate"], "unrecognized arguments: --frobnicate")])
+def test_bad_flags_exit_2(scenario_file, tmp_path, capsys, flags, named):
+    assert cli.main([str(scenario_file), *flags, "--out", str(tmp_path / "o")]) == 2
+    assert _one_error_line(capsys) == f"sbw-sim: error: command line: {named}"
+    assert not (tmp_path / "o").exists()
+
+
+def test_missing_scenario_exit_2(capsys):
+    assert cli.main([]) == 2
+    assert _one_error_line(capsys) == "sbw-sim: error: command line: the following arguments are required: SCENARIO"
+
+
+def test_help_exits_0(capsys):
+    assert cli.main(["--help"]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.startswith("usage: sbw-sim ") and "--no-bus" in captured.out and not captured.err
 
 
 def test_period_out_of_observer_range_exit_2(scenario_file, tmp_path, capsys):

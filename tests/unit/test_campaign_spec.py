@@ -184,7 +184,7 @@ def test_bad_campaign_file_exits_2_with_one_line(tmp_path, capsys, text, message
     path = _write(tmp_path, text)
     assert campaign.main([str(path), "--out", str(tmp_path / "out"), "--workers", "0"]) == 2
     err = capsys.readouterr().err
-    assert len(err.strip().splitlines()) == 1 and message in err and err.startswith(f"sbw-campaign: {path}")
+    assert len(err.strip().splitlines()) == 1 and message in err and err.startswith(f"sbw-campaign: error: {path}: ")
     assert not (tmp_path / "out").exists()
 
 
@@ -195,14 +195,23 @@ def test_bad_period_names_the_campaign_file(tmp_path, capsys):
     assert len(err.strip().splitlines()) == 1 and "campaign.periods_s[1] = 0.5" in err and str(path) in err
 
 
-@pytest.mark.parametrize("argv", [["--workers", "-1"], ["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"],
-                                  ["--batch-size", "0"], []])
-def test_bad_flags_exit_2(tmp_path, capsys, argv):
+@pytest.mark.parametrize("argv, named", [
+    (["--workers", "-1"], "argument --workers: '-1' must be an integer >= 0"),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "argument --scheduler: not allowed with argument --workers"),
+    (["--batch-size", "0"], "argument --batch-size: must be an integer >= 1, got '0'"),
+    ([], "the following arguments are required: CAMPAIGN.toml")])
+def test_bad_flags_exit_2(tmp_path, capsys, argv, named):
     path = _write(tmp_path, BASE)
-    with pytest.raises(SystemExit) as stop:
-        campaign.main(([str(path)] if argv else []) + argv)
-    assert stop.value.code == 2
-    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert campaign.main([str(path), *argv, "--out", str(tmp_path / "o")] if argv else []) == 2
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == [f"sbw-campaign: error: command line: {named}"], err
+    assert not (tmp_path / "o").exists()
+
+
+def test_help_exits_0(capsys):
+    assert campaign.main(["--help"]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.startswith("usage: sbw-campaign ") and not captured.err
 
 
 def test_bad_scheduler_address_exits_2(tmp_path, capsys):
