@@ -21,6 +21,7 @@ from sbwbus.busload import (DEFAULT_ASSUMED_BITRATE, bus_load, check_bus_load,
 from sbwbus.codec import load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH
 from sbwbus.errors import BusOpenError, ConfigError
+from sbwbus.shell import run_main
 
 
 @pytest.fixture(autouse=True)
@@ -256,6 +257,44 @@ def test_parser_errors_are_one_line_config_errors():
     parser.add_argument("--n", type=int)
     with pytest.raises(ConfigError, match="^command line: argument --n: invalid int value"):
         parser.parse_args(["--n", "abc"])
+
+
+class _Unreachable(Exception):
+    pass
+
+
+def _prog_parser() -> OneLineArgumentParser:
+    parser = OneLineArgumentParser(prog="prog")
+    parser.add_argument("--n", type=int, default=0)
+    return parser
+
+
+@pytest.mark.parametrize("argv, raised, status, line", [
+    (["--n", "x"], None, 2, "prog: error: command line: argument --n: invalid int value: 'x'"),
+    ([], ConfigError("bad value", "f.toml"), 2, "prog: error: f.toml: bad value"),
+    ([], BusOpenError("cannot open CAN bus interface=x"), 3, "prog: error: cannot open CAN bus interface=x"),
+    ([], _Unreachable("no scheduler"), 4, "prog: error: no scheduler")])
+def test_run_main_maps_errors_to_one_line_and_an_exit_status(capsys, argv, raised, status, line):
+    seen = []
+
+    def body(namespace, args):
+        seen.append((namespace.n, args))
+        if raised is not None:
+            raise raised
+        return 0
+
+    assert run_main("prog", _prog_parser, body, argv, more=((_Unreachable, 4),)) == status
+    assert capsys.readouterr().err.splitlines() == [line]
+    assert seen == ([] if argv else [(0, [])])
+
+
+def test_run_main_runs_the_body_with_the_command_line_and_help_exits_0(capsys):
+    assert run_main("prog", _prog_parser, lambda namespace, args: namespace.n + len(args), ["--n", "5"]) == 7
+    assert run_main("prog", _prog_parser, lambda namespace, args: 1 / 0, ["--help"]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.startswith("usage: prog ") and not captured.err
+    with pytest.raises(ZeroDivisionError):            # our own bugs are never caught
+        run_main("prog", _prog_parser, lambda namespace, args: 1 / 0, [], more=((_Unreachable, 4),))
 
 
 # ------------------------------------------------------------------------------ bus load

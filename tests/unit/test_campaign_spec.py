@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import textwrap
 import tomllib
+import types
 from pathlib import Path
 
 import numpy as np
@@ -212,6 +213,31 @@ def test_help_exits_0(capsys):
     assert campaign.main(["--help"]) == 0
     captured = capsys.readouterr()
     assert captured.out.startswith("usage: sbw-campaign ") and not captured.err
+
+
+def test_unreachable_scheduler_exits_3_and_a_failed_batch_exits_1(tmp_path, capsys, monkeypatch):
+    from distributed import KilledWorker
+
+    from sbwsim.campaigncluster import ClusterError
+    path = _write(tmp_path, BASE)
+
+    def unreachable(*_args):
+        raise ClusterError("cannot connect to the scheduler at tcp://127.0.0.1:1: refused")
+
+    monkeypatch.setattr(campaign, "campaign_client", unreachable)
+    assert campaign.main([str(path), "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp_path / "a")]) == 3
+    assert capsys.readouterr().err.splitlines() == [
+        "sbw-campaign: error: cannot connect to the scheduler at tcp://127.0.0.1:1: refused"]
+    monkeypatch.undo()
+
+    def killed(*_args):
+        raise KilledWorker("sbw-batch-x", types.SimpleNamespace(address="tcp://127.0.0.1:2"), allowed_failures=3)
+
+    monkeypatch.setattr(campaign, "execute", killed)
+    assert campaign.main([str(path), "--workers", "0", "--out", str(tmp_path / "b")]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert err[-1].startswith("sbw-campaign: error: a batch failed: KilledWorker: Attempted to run task "
+                              "'sbw-batch-x' on 4 different workers"), err
 
 
 def test_bad_scheduler_address_exits_2(tmp_path, capsys):
