@@ -8,7 +8,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -22,6 +21,7 @@ from sbwsim.campaigncluster import campaign_client
 from sbwsim.campaignrun import execute
 from sbwsim.campaignspec import expand, load_campaign
 from sbwsim.campaignstore import CampaignStore
+from tests.vm.polling import wait_for
 
 SHIPPED = Path(campaign.__file__).resolve().parent / "campaigns" / "yaw-step-sweep.toml"
 #: A campaign of 24 short runs (seconds in all).
@@ -56,13 +56,6 @@ def _metrics(directory: Path) -> dict[str, str]:
 def _rows(directory: Path) -> list[str]:
     return [run_id for path in CampaignStore(directory).partitions()
             for run_id in pq.read_table(path, columns=["run_id"]).column("run_id").to_pylist()]
-
-
-def _wait(condition, what: str) -> None:
-    end = time.monotonic() + DEADLINE_S
-    while not condition():
-        assert time.monotonic() < end, f"timed out waiting for {what}"
-        time.sleep(0.05)
 
 
 @pytest.fixture(scope="module")
@@ -142,7 +135,8 @@ def test_resume_after_sigkill_of_the_driver_loses_nothing_and_duplicates_nothing
                               stderr=subprocess.PIPE)
     runs = out / "runs"
     try:
-        _wait(lambda: len(list(runs.glob("part-*.parquet"))) >= 3 or driver.poll() is not None, "3 partitions")
+        wait_for(lambda: len(list(runs.glob("part-*.parquet"))) >= 3 or driver.poll() is not None, DEADLINE_S,
+                 what="3 partitions (or the driver's end)")
         children = psutil.Process(driver.pid).children(recursive=True)
         driver.send_signal(signal.SIGKILL)
         driver.wait(timeout=30)
@@ -181,7 +175,8 @@ def test_a_worker_killed_mid_task_is_retried(tmp_path):
             def busy():
                 return [(worker, key) for worker, keys in client.processing().items() for key in keys
                         if str(key).startswith("sbw-batch-")]
-            _wait(lambda: busy() or driver.poll() is not None, "a batch in progress")
+            wait_for(lambda: busy() or driver.poll() is not None, DEADLINE_S,
+                     what="a batch in progress on a worker (or the driver's end)")
             worker, key = busy()[0]
             os.kill(pids[worker], signal.SIGKILL)
             out, err = driver.communicate(timeout=DEADLINE_S)
