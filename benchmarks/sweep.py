@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from sbwsim.quality import quantile
+from sbwsim.campaignstats import quantile
 
 #: Multipliers of the operating threshold swept (1 = as benchmarked); down to 1e-4 because the
 #: peak-based threshold of the pointwise eq. (22)/(24) lies orders of magnitude above its noise.

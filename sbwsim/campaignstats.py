@@ -3,6 +3,8 @@
 * Rates (detection, isolation): Wilson score interval.
 * Event rates per hour (confirmed false alarms, non-ok episodes): exact Poisson (Garwood)
   interval from the chi-square quantiles, over the summed run time.
+* :func:`quantile`: numpy's linear-interpolation quantile that copes with ``inf`` (``sbw-quality``,
+  the virtual-sensor summary, the benchmarks).
 * Quantiles of delays and rmse: percentile bootstrap, seeded per cell (SHA-256 of the campaign
   seed and the cell), so the interval is the same whatever order the runs finished in.
 
@@ -50,6 +52,16 @@ def cell_seed(campaign_seed: int, cell: dict) -> int:
     """The bootstrap seed of ``cell``: 64 bits of SHA-256(campaign seed, cell as canonical JSON)."""
     text = f"{campaign_seed}:{json.dumps(cell, sort_keys=True, separators=(',', ':'))}"
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little")
+
+
+def quantile(values: list[float], q: float) -> float | None:
+    """Linear-interpolation quantile (numpy's default) that copes with ``inf``; None if empty."""
+    xs = sorted(values)
+    if not xs:
+        return None
+    position = q * (len(xs) - 1)
+    low, high = xs[math.floor(position)], xs[math.ceil(position)]
+    return low if low == high else low + (high - low) * (position - math.floor(position))
 
 
 def _finite(value: float) -> float:

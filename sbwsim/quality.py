@@ -52,6 +52,7 @@ from sbwbus.errors import ConfigError
 from sbwbus.shell import OneLineArgumentParser, positive_int, positive_seconds, run_main
 from sbwsim.campaigncluster import campaign_client
 from sbwsim.campaignrun import Progress, execute, fair_batch_size
+from sbwsim.campaignstats import quantile
 from sbwsim.campaignspec import (Campaign, RunSpec, Target, expand, load_campaign, run_body, run_id,
                                  scenario_table, specs_digest)
 from sbwsim.campaignstore import CampaignStore
@@ -113,16 +114,6 @@ def expand_scenarios(names: list[str]) -> list[str]:
         elif name.endswith(".toml") and Path(name[:-5] + "-clean.toml").is_file():
             out.append(name[:-5] + "-clean.toml")
     return list(dict.fromkeys(out))
-
-
-def quantile(values: list[float], q: float) -> float | None:
-    """Linear-interpolation quantile (numpy's default) that copes with ``inf``; None if empty."""
-    xs = sorted(values)
-    if not xs:
-        return None
-    position = q * (len(xs) - 1)
-    low, high = xs[math.floor(position)], xs[math.ceil(position)]
-    return low if low == high else low + (high - low) * (position - math.floor(position))
 
 
 def _delay(faults: list[dict], key: str, q: float) -> float | None:

@@ -13,9 +13,9 @@ SKIP ("not in report") for its targets.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
+from sbwbus.readmeblock import print_or_update
 from sbwsim.quality import (TARGETS, evaluate, format_sweep, format_table, format_verdict, sweep_targets,
                             verdict_counts)
 
@@ -53,20 +53,7 @@ def render(paths: list[Path]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Print the section rendered from the report files, or write it into ``--update FILE``."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    readme = None
-    if "--update" in args:
-        index = args.index("--update")
-        readme = Path(args[index + 1])
-        del args[index:index + 2]
-    text = render([Path(arg) for arg in args])
-    if readme is None:
-        print(text)
-        return 0
-    content = readme.read_text()
-    start = content.index(BEGIN) + len(BEGIN)
-    readme.write_text(content[:start] + "\n" + text + "\n" + content[content.index(END):])
-    return 0
+    return print_or_update(argv, lambda args: render([Path(arg) for arg in args]), BEGIN, END)
 
 
 if __name__ == "__main__":

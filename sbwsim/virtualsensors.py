@@ -24,12 +24,13 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from ecu.fdi.virtual import SENSOR_FAULTS, Qualifier
+from sbwbus.readmeblock import block, print_or_update
+from sbwsim.campaignstats import quantile
 
 #: The corrected signal of each sensor fault: (signal name, index in the state, unit).
 SIGNAL_OF_FAULT = {fault: (signal, index, "rad/s" if signal == "yaw_rate" else "rad")
@@ -67,10 +68,6 @@ def virtual_sensor_metrics(trace) -> list[dict]:
     return entries
 
 
-def _quantile(values: list[float], q: float) -> float | None:
-    return float(np.quantile(values, q)) if values else None
-
-
 def summarize_virtual(records: list[dict]) -> list[dict]:
     """One row per (scenario, period, sensor fault) of the run ``records`` that carry
     ``"virtual_sensors"`` entries: median and p90 of each of :data:`STATISTICS`."""
@@ -85,8 +82,8 @@ def summarize_virtual(records: list[dict]) -> list[dict]:
                "unit": entries[0]["unit"], "injections": len(entries)}
         for name in STATISTICS:
             values = [entry[name] for entry in entries if entry[name] is not None]
-            row[f"{name}_median"] = _quantile(values, 0.5)
-            row[f"{name}_p90"] = _quantile(values, 0.9)
+            row[f"{name}_median"] = quantile(values, 0.5)
+            row[f"{name}_p90"] = quantile(values, 0.9)
         rows.append(row)
     return rows
 
@@ -133,25 +130,12 @@ def render(path: Path) -> str:
 
 def readme_block(text: str) -> str:
     """The README's text between the markers (stripped)."""
-    return text[text.index(BEGIN) + len(BEGIN):text.index(END)].strip()
+    return block(text, BEGIN, END)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Print the block rendered from ``REPORT.json``, or write it into ``--update FILE``."""
-    args = sys.argv[1:] if argv is None else list(argv)
-    readme = None
-    if "--update" in args:
-        index = args.index("--update")
-        readme = Path(args[index + 1])
-        del args[index:index + 2]
-    text = render(Path(args[0]))
-    if readme is None:
-        print(text)
-        return 0
-    content = readme.read_text()
-    start = content.index(BEGIN) + len(BEGIN)
-    readme.write_text(content[:start] + "\n" + text + "\n" + content[content.index(END):])
-    return 0
+    return print_or_update(argv, lambda args: render(Path(args[0])), BEGIN, END)
 
 
 if __name__ == "__main__":

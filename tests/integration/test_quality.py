@@ -15,6 +15,7 @@ from ecu.fdi.model import FAULT_NAMES
 from ecu.fdi.monitor import FaultState
 from plant.scenario import list_scenarios, load_scenario
 from sbwsim import campaignrun, quality
+from sbwsim.campaignstats import quantile
 from sbwsim.lockstep import Trace
 
 SCENARIO = """\
@@ -65,11 +66,11 @@ def _record(faults, scenario="s", period=0.01, fa=0.0, not_isolable=(), alone=No
 def test_quantile_matches_numpy_and_copes_with_inf():
     values = [0.3, 0.1, 0.7, 0.2, 0.25]
     for q in (0.0, 0.5, 0.9, 1.0):
-        assert quality.quantile(values, q) == pytest.approx(np.percentile(values, 100 * q))
-    assert quality.quantile([], 0.5) is None
-    assert quality.quantile([1.0, math.inf], 0.5) == math.inf
-    assert quality.quantile([math.inf, math.inf], 0.9) == math.inf
-    assert quality.quantile([0.1, 0.2, 0.3, math.inf], 0.5) == pytest.approx(0.25)
+        assert quantile(values, q) == pytest.approx(np.percentile(values, 100 * q))
+    assert quantile([], 0.5) is None
+    assert quantile([1.0, math.inf], 0.5) == math.inf
+    assert quantile([math.inf, math.inf], 0.9) == math.inf
+    assert quantile([0.1, 0.2, 0.3, math.inf], 0.5) == pytest.approx(0.25)
 
 
 def test_summarize_fault_statistics():

@@ -29,7 +29,7 @@ import pytest
 from ecu.fdi.model import FAULT_NAMES
 from ecu.fdi.monitor import FaultState
 from sbwsim.lockstep import Trace, run_lockstep
-from sbwsim.quality import quantile
+from sbwsim.campaignstats import quantile
 
 pytestmark = pytest.mark.slow
 
