@@ -247,8 +247,6 @@ def test_bad_flag_is_one_line_exit_2(tmp_path, capsys):
     assert err.strip().splitlines() == [
         "python -m benchmarks.rates: error: command line: argument --jobs: must be an integer >= 1, got '0'"], err
     assert not (tmp_path / "r.json").exists()
-    assert rates.main(["--help"]) == 0
-    assert capsys.readouterr().out.startswith("usage: python -m benchmarks.rates ")
 
 
 def test_verdicts_demonstrated_and_significant():

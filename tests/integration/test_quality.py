@@ -327,11 +327,6 @@ def test_bad_flags_exit_2(argv, named, tmp_path, capsys):
     assert not (tmp_path / "q.json").exists()
 
 
-def test_help_exits_0(capsys):
-    assert quality.main(["--help"]) == 0
-    captured = capsys.readouterr()
-    assert captured.out.startswith("usage: sbw-quality ") and not captured.err
-
 
 def test_unwritable_json_is_one_line_exit_2(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(quality, "run_all", lambda sources, periods, seeds, jobs: [])

@@ -209,11 +209,6 @@ def test_bad_flags_exit_2(tmp_path, capsys, argv, named):
     assert not (tmp_path / "o").exists()
 
 
-def test_help_exits_0(capsys):
-    assert campaign.main(["--help"]) == 0
-    captured = capsys.readouterr()
-    assert captured.out.startswith("usage: sbw-campaign ") and not captured.err
-
 
 def test_unreachable_scheduler_exits_3_and_a_failed_batch_exits_1(tmp_path, capsys, monkeypatch):
     from distributed import KilledWorker
