@@ -15,6 +15,7 @@ from ecu.fdi.model import FAULT_NAMES
 from ecu.fdi.monitor import FaultState
 from plant.scenario import list_scenarios, load_scenario
 from sbwsim import campaignrun, quality
+from sbwsim.campaignstats import quantile
 from sbwsim.lockstep import Trace
 
 SCENARIO = """\
@@ -65,11 +66,11 @@ def _record(faults, scenario="s", period=0.01, fa=0.0, not_isolable=(), alone=No
 def test_quantile_matches_numpy_and_copes_with_inf():
     values = [0.3, 0.1, 0.7, 0.2, 0.25]
     for q in (0.0, 0.5, 0.9, 1.0):
-        assert quality.quantile(values, q) == pytest.approx(np.percentile(values, 100 * q))
-    assert quality.quantile([], 0.5) is None
-    assert quality.quantile([1.0, math.inf], 0.5) == math.inf
-    assert quality.quantile([math.inf, math.inf], 0.9) == math.inf
-    assert quality.quantile([0.1, 0.2, 0.3, math.inf], 0.5) == pytest.approx(0.25)
+        assert quantile(values, q) == pytest.approx(np.percentile(values, 100 * q))
+    assert quantile([], 0.5) is None
+    assert quantile([1.0, math.inf], 0.5) == math.inf
+    assert quantile([math.inf, math.inf], 0.9) == math.inf
+    assert quantile([0.1, 0.2, 0.3, math.inf], 0.5) == pytest.approx(0.25)
 
 
 def test_summarize_fault_statistics():
@@ -309,12 +310,31 @@ def test_bad_input_exit_2(argv, tmp_path, capsys):
     assert not (tmp_path / "q.json").exists()
 
 
-@pytest.mark.parametrize("argv", [["--periods", "0.01,abc"], ["--seeds", "0"], ["--jobs", "x"]])
-def test_bad_flags_exit_2(argv, capsys):
-    with pytest.raises(SystemExit) as stop:
-        quality.main(argv)
-    assert stop.value.code == 2
-    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("sbw-quality: error: "), err
+    return lines[0]
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["--periods", "0.01,abc"], "argument --periods: must be a number of seconds > 0, got 'abc'"),
+    (["--seeds", "0"], "argument --seeds: must be an integer >= 1, got '0'"),
+    (["--jobs", "x"], "argument --jobs: must be an integer >= 1, got 'x'")])
+def test_bad_flags_exit_2(argv, named, tmp_path, capsys):
+    assert quality.main([*argv, "--json", str(tmp_path / "q.json")]) == 2
+    assert _one_error_line(capsys) == f"sbw-quality: error: command line: {named}"
+    assert not (tmp_path / "q.json").exists()
+
+
+
+def test_unwritable_json_is_one_line_exit_2(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(quality, "run_all", lambda sources, periods, seeds, jobs: [])
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert quality.main(["--quick", "--jobs", "1", "--json", str(blocker / "q.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"sbw-quality: error: <flag --json>: --json = '{blocker / 'q.json'}': cannot write")
 
 
 # ------------------------------------------------------------------------------ mismatch sweep
@@ -468,10 +488,12 @@ def test_help_names_the_sweep_flags():
     assert "--mismatch-sweep" in text and "--sweep-duration" in text and "--sweep-seeds" in text
 
 
-@pytest.mark.parametrize("argv", [["--mismatch-sweep", "--scenarios", "paper-fig8"], ["--mismatch-sweep", "--quick"],
-                                  ["--sweep-seeds", "2"], ["--sweep-duration", "0"]])
-def test_sweep_flag_errors_exit_2(argv, capsys):
-    with pytest.raises(SystemExit) as stop:
-        quality.main(argv)
-    assert stop.value.code == 2
-    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+@pytest.mark.parametrize("argv, named", [
+    (["--mismatch-sweep", "--scenarios", "paper-fig8"], "--mismatch-sweep cannot be combined with --scenarios"),
+    (["--mismatch-sweep", "--quick"], "--mismatch-sweep cannot be combined with --quick"),
+    (["--sweep-seeds", "2"], "--sweep-duration and --sweep-seeds need --mismatch-sweep"),
+    (["--sweep-duration", "0"], "argument --sweep-duration: must be a finite number of seconds > 0, got '0'")])
+def test_sweep_flag_errors_exit_2(argv, named, tmp_path, capsys):
+    assert quality.main([*argv, "--json", str(tmp_path / "q.json")]) == 2
+    assert _one_error_line(capsys).startswith(f"sbw-quality: error: command line: {named}")
+    assert not (tmp_path / "q.json").exists()
