@@ -263,20 +263,24 @@ class InputReceiver:
         valid = True
         fresh = True
         torque_fresh = False
+        measurement_fresh = True
         for name, fields in self._fields:
             rx = self.messages[name]
             rx.supervise(now_s, counters)
             valid = valid and rx.valid
             if name in MEASUREMENT_MESSAGES:
                 fresh = fresh and rx.fresh
-            if name == TORQUE_MESSAGE:
-                torque_fresh = rx.fresh and rx.valid
+                if name == TORQUE_MESSAGE:
+                    torque_fresh = rx.fresh and rx.valid
+                else:
+                    measurement_fresh = measurement_fresh and rx.fresh
             rx.fresh = False
             data = rx.values
             for index, field in fields:
                 values[field] = math.nan if data is None else float(data[index])
         sideslip_valid = values.pop("sideslip_valid") == 1.0
-        return EcuInputs(valid=valid and sideslip_valid, fresh=fresh, torque_fresh=torque_fresh, **values)
+        return EcuInputs(valid=valid and sideslip_valid, fresh=fresh, torque_fresh=torque_fresh,
+                         measurement_fresh=measurement_fresh, **values)
 
     def flags(self) -> dict[str, tuple[bool, bool, bool]]:
         """``{message: (timeout, crc_error, counter_error)}`` of the current period."""

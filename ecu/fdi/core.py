@@ -11,7 +11,10 @@ without resetting any estimator or decision.
 Inputs: a period whose inputs are not fresh (a dropped frame) or invalid (timeout, E2E error,
 out of range, NaN) is *coasted*: the filters predict without a measurement and the decisions
 stand.  After more than ``decision.max_coast_s`` the core holds its last decisions and restarts
-the filters on the next valid inputs.
+the filters on the next valid inputs.  A coasted period uses its torque command when that frame
+came; a period whose torque frame was lost waits for the next command and runs on the
+interpolated torque (with its measurement, when only the torque frame was lost), see
+:meth:`EcuCore._coast`.
 """
 
 from __future__ import annotations
@@ -36,6 +39,12 @@ from ecu.fdi.parameters import EcuCalibration
 from ecu.fdi.tables import SpeedTables, check_tables, speed_grid, speed_tables  # noqa: F401
 from ecu.fdi.virtual import UNAVAILABLE, VirtualSensors, virtual_sensors
 
+#: Longest run of lost torque commands bridged by interpolation [s].  Linear interpolation of a
+#: band-limited command errs by about max|u''| g^2 / 8 over a gap g: 5e-3 N m at 30 ms for the
+#: random steering of the scenarios (|u''| ~ 50 N m/s^2), 0.5 N m at 300 ms -- a bias the filters
+#: read as a steering fault.  A longer gap re-anchors the state on the next measurement instead.
+MAX_INTERPOLATED_GAP_S = 0.05
+
 
 class ObserverStatus(enum.IntEnum):
     """Observer status reported on the bus (DBC value table)."""
@@ -50,8 +59,10 @@ class ObserverStatus(enum.IntEnum):
 class EcuInputs:
     """Decoded inputs of one period, SI units; ``valid`` is False when any is stale or bad,
     ``fresh`` False when a required message brought no new frame this period, ``torque_fresh``
-    False when the torque command's did not (a coasted period still uses a fresh torque);
-    ``periods`` the periods elapsed since the previous call (> 1 when the loop missed slots)."""
+    False when the torque command's did not (a coasted period still uses a fresh torque),
+    ``measurement_fresh`` False when one of the sensors' did not (a period that lost only its
+    torque command is measured: its update waits for the next command); ``periods`` the periods
+    elapsed since the previous call (> 1 when the loop missed slots)."""
 
     sideslip_rad: float
     yaw_rate_rad_per_s: float
@@ -63,6 +74,7 @@ class EcuInputs:
     fresh: bool = True
     periods: int = 1
     torque_fresh: bool = True
+    measurement_fresh: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,6 +129,7 @@ class EcuCore:
                                          steering.damping_n_m_s_per_rad),
                                         (steering.coulomb_friction_n_m, steering.friction_band_rad_per_s))
         self._max_coast = max(0, int(round(self.decision_tuning.max_coast_s / self.period_s)))
+        self._max_pending = max(1, int(round(MAX_INTERPOLATED_GAP_S / self.period_s)))
         self.speed_m_per_s = calibration.vehicle.speed_m_per_s
         self._observer_class = CompiledSlidingModeObserver if tuning.compiled else SlidingModeObserver
         self._grid_index = -1
@@ -125,7 +138,8 @@ class EcuCore:
         self._z: np.ndarray | None = None
         self._torque: float | None = None
         self._coasted = 0
-        self._pending = 0
+        self._pending: list[np.ndarray | None] = []
+        self._reanchor = False
         self._status = ObserverStatus.INIT
         self._last = Verdict({name: FaultState.OK for name in FAULT_NAMES}, dict.fromkeys(FAULT_NAMES, 0.0), (),
                              False, ())
@@ -168,7 +182,9 @@ class EcuCore:
             self.speed_m_per_s = speed
         if not (inputs.valid and finite and inputs.fresh):
             known = inputs.torque_fresh and math.isfinite(inputs.torque_command_n_m)
-            return self._coast(not (inputs.valid and finite), float(inputs.torque_command_n_m) if known else None)
+            measured = inputs.valid and inputs.measurement_fresh and all(map(math.isfinite, values))
+            return self._coast(not (inputs.valid and finite), float(inputs.torque_command_n_m) if known else None,
+                               y if measured else None)
         self._coasted = 0
         self._select_observer(self.speed_m_per_s)
         if self._z is None or not self.diagnosis.started:
@@ -179,11 +195,14 @@ class EcuCore:
         z_next, sliding = self.observer.advance(z, torque, friction, y)
         if not self.diagnosis.started or self._torque is None:
             self.diagnosis.reset(y)
+            self._pending, self._reanchor = [], False
             status = ObserverStatus.INIT
-        elif inputs.periods > 1:
-            # the loop missed slots: the samples' spacing is unknown, so the state estimates are
-            # re-anchored on this measurement (faults, nuisance and decisions carry over)
-            self._pending = 0
+        elif inputs.periods > 1 or self._reanchor or len(self._pending) > self._max_pending:
+            # the loop missed slots (the samples' spacing is unknown) or the torque command was
+            # lost for longer than interpolation bridges: the state estimates are re-anchored on
+            # this measurement (faults, nuisance and decisions carry over)
+            self._pending = []
+            self._reanchor = False
             self.diagnosis.reanchor(y)
             self._z = self.observer.initial_state(y)
             z = self._z
@@ -206,21 +225,27 @@ class EcuCore:
         return EcuOutputs(dict(last.states), dict(last.magnitudes), last.candidates, status,
                           estimate, last.detected, virtual)
 
-    def _coast(self, held: bool, torque_n_m: float | None = None) -> EcuOutputs:
+    def _coast(self, held: bool, torque_n_m: float | None = None, y: np.ndarray | None = None) -> EcuOutputs:
         """Inputs missing or invalid: predict through a short gap, hold (and restart later) beyond.
 
         The prediction of a coasted period uses its mean torque when its torque command arrived
         (``torque_n_m``: a frame of another message was lost).  When the torque command itself
-        was lost the prediction waits (:meth:`_catch_up`): it runs, on the torque interpolated
-        between the last known command and the next, once that one arrives -- a held torque
-        lags a moving command, and the lag looks like a steering fault to the filters.  The
+        was lost the period waits (:meth:`_catch_up`): it is predicted -- and updated with its
+        measurement ``y`` when only the torque frame was lost -- on the torque interpolated
+        between the last known command and the next, once that one arrives; a held torque lags a
+        moving command, and the lag looks like a steering fault to the filters.  Beyond
+        :data:`MAX_INTERPOLATED_GAP_S` of lost commands the state is re-anchored instead.  The
         status is ``HOLDING`` while an input is invalid (or the gap outlasts the coast), else the
         last status (a period without a new sample is not an input fault)."""
         last = self._last
         if self.diagnosis.started and self._torque is not None and self._coasted < self._max_coast:
             self._coasted += 1
             if torque_n_m is None:
-                self._pending += 1
+                self._pending.append(y)
+            elif self._reanchor or len(self._pending) > self._max_pending:
+                self._pending = []                 # too long to interpolate: re-anchor when measured
+                self._reanchor = True
+                self._torque = torque_n_m
             else:
                 if self._pending:
                     self._catch_up(torque_n_m)
@@ -230,7 +255,8 @@ class EcuCore:
             self.diagnosis.started = False
             self._z = None
             self._torque = None
-            self._pending = 0
+            self._pending = []
+            self._reanchor = False
             held = True
         status = ObserverStatus.HOLDING if held else self._status
         estimate = (0.0, 0.0, 0.0, 0.0) if held or self._z is None else tuple(float(v) for v in self._z)
@@ -245,16 +271,29 @@ class EcuCore:
             self._z = self.observer.design.model.phi @ self._z + self.observer.design.model.gamma @ u
 
     def _catch_up(self, torque_n_m: float) -> np.ndarray:
-        r"""The ``m`` coasted periods whose torque command was lost, predicted now that ``u[k]`` =
-        ``torque_n_m`` is known: ``u`` interpolated linearly from the last known command ``u[k-m-1]``,
+        r"""The ``m`` periods whose torque command was lost, run now that ``u[k]`` = ``torque_n_m``
+        is known, on the command interpolated linearly from the last known one ``u[k-m-1]``:
 
-        .. math:: \bar u_j = u_{k-m-1} + \frac{j - 1/2}{m + 1} (u_k - u_{k-m-1}), \quad j = 1..m,
+        .. math:: u_j = u_{k-m-1} + \frac{j}{m + 1} (u_k - u_{k-m-1}), \quad
+                  \bar u_j = \tfrac12 (u_{j-1} + u_j), \quad j = 1..m;
 
-        after which ``u[k-1]`` is the interpolated command.  Returns the observer state."""
-        m, before = self._pending, self._torque
+        a period with its measurement is a full step (observer and diagnosis), one without is
+        predicted.  Afterwards ``u[k-1]`` is the interpolated command.  Returns the observer state."""
+        pending, before = self._pending, self._torque
+        self._pending = []
+        m = len(pending)
         change = torque_n_m - before
-        for j in range(1, m + 1):
-            self._predict(before + (j - 0.5) / (m + 1) * change)
-        self._torque = before + m / (m + 1) * change
-        self._pending = 0
+        previous = before
+        for j, y in enumerate(pending, start=1):
+            u = before + j / (m + 1) * change                  # u_j
+            mean = 0.5 * (previous + u)                        # over the period: u_{j-1} -> u_j
+            if y is None or self._z is None:
+                self._predict(mean)
+            else:
+                friction = self.model.friction_torque(float(self._z[3]))
+                self._z, sliding = self.observer.advance(self._z, u, friction, y)
+                self._last = self.diagnosis.step(y, mean, self.speed_m_per_s)
+                self._status = ObserverStatus.SLIDING if sliding else ObserverStatus.REACHING
+            previous = u
+        self._torque = previous
         return self._z
