@@ -27,6 +27,7 @@ import functools
 import numpy as np
 import pytest
 
+from ecu.fdi.core import CoreTuning
 from ecu.fdi.model import FAULT_NAMES
 from ecu.fdi.monitor import FaultState
 from plant.scenario import Scenario, load_scenario
@@ -98,8 +99,9 @@ def shortened(case: Case, seed: int) -> Scenario:
 
 
 @functools.lru_cache(maxsize=None)
-def trace(name: str, seed: int) -> Trace:
-    return run_lockstep(shortened(CASES[name], seed), PERIOD)
+def trace(name: str, seed: int, compiled: bool = True) -> Trace:
+    """The short run of ``name``; ``compiled`` False: the readable Python diagnosis (the oracle)."""
+    return run_lockstep(shortened(CASES[name], seed), PERIOD, tuning=CoreTuning(compiled=compiled))
 
 
 def any_not_ok(tr: Trace) -> np.ndarray:
@@ -111,8 +113,8 @@ def first_after(tr: Trace, mask: np.ndarray, start_s: float) -> float | None:
     return float(tr.time_s[hits[0]] - start_s) if hits.size else None
 
 
-def check_case(name: str, seed: int) -> None:
-    case, tr = CASES[name], trace(name, seed)
+def check_case(name: str, seed: int, compiled: bool = True) -> None:
+    case, tr = CASES[name], trace(name, seed, compiled)
     t = tr.time_s
     before = t < ONSET - 1e-9
     assert not np.any(any_not_ok(tr)[before]), "not ok before the onset"

@@ -1,0 +1,616 @@
+"""Kill tests for the mutation benchmark of the decision layer (``benchmarks/mutation.py``, docs/mutation.md).
+
+The product runs the compiled kernels (``CoreTuning(compiled=True)``, the default): the Python
+:class:`~ecu.fdi.diagnosis.FaultDiagnosis` is the readable specification and the oracle, and only
+its constructor (thresholds, averaging gain) and ``_grid_index`` are inherited by
+:class:`~ecu.fdi.compileddiagnosis.CompiledFaultDiagnosis`.  A test that runs the product only
+therefore cannot fail when the Python decision rules are broken.  This file runs them:
+
+* the short seeded runs of ``tests/integration/test_verdicts_fast.py`` on the oracle
+  (``compiled=False``), pinned to the plant's truth with the same bounds as the product;
+* the same runs on product and oracle give identical states and candidates period for period and
+  magnitudes equal to 1e-9 relative (the documented contract of the two implementations);
+* unit checks of documented rules the short runs do not reach (threshold edge cases, the averaging
+  window, the grid-speed rounding, the not-estimable rule), on the product where it shares the code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+import pytest
+
+from ecu.calibration import load_calibration
+from ecu.fdi import diagnosiskernel as dk
+from ecu.fdi.compileddiagnosis import CompiledFaultDiagnosis
+from ecu.fdi.core import CoreTuning, EcuCore
+from ecu.fdi.decision import DecisionTuning, Thresholds
+from ecu.fdi.diagnosis import FaultDiagnosis
+from ecu.fdi.model import FAULT_NAMES
+from ecu.fdi.monitor import FaultState
+from tests.integration.test_verdicts_fast import CASES, check_case, trace
+
+REL = 1e-9
+
+
+def assert_identical(product, oracle) -> None:
+    for name in product.states:
+        changed = np.flatnonzero(product.states[name] != oracle.states[name])
+        assert changed.size == 0, (name, "first differing period", int(changed[0]) if changed.size else None)
+        a, b = product.reconstructed[name], oracle.reconstructed[name]
+        scale = max(float(np.max(np.abs(b))), 1e-300)
+        assert float(np.max(np.abs(a - b))) <= REL * scale, name
+    assert product.candidates == oracle.candidates
+
+
+# ------------------------------------------------------------------- thresholds (both paths)
+
+def test_one_onset_candidate_adds_nothing_to_the_isolation_threshold():
+    # separation window = one period (or less): a single onset candidate, no union bound:
+    # h_isolate = h_exclude + ln(1)
+    for window in (0.01, 0.004):
+        th = Thresholds.from_rates(DecisionTuning(separation_window_s=window), 11, 0.01)
+        assert th.isolate == pytest.approx(th.exclude, rel=1e-14), window
+    th = Thresholds.from_rates(DecisionTuning(separation_window_s=0.02), 11, 0.01)
+    assert th.isolate == pytest.approx(th.exclude + math.log(2.0), rel=1e-14)
+
+
+# --------------------------------------------------------- decision rules on synthetic statistics
+#
+# The same situation is put to the oracle's method and to the compiled kernel's function that
+# mirrors it (``ecu.fdi.diagnosiskernel``, called compiled), each with the constants of its own
+# diagnosis object (thresholds, averaging gain, horizon, window from calibration.toml).
+
+Y, S, C, D = FAULT_NAMES
+PERIOD = 0.01
+
+
+@functools.lru_cache(maxsize=None)
+def _diagnoses():
+    calibration = load_calibration().with_period(PERIOD)
+    return EcuCore(calibration, CoreTuning(compiled=False)).diagnosis, EcuCore(calibration).diagnosis
+
+
+def oracle() -> FaultDiagnosis:
+    d = _diagnoses()[0]
+    d.reset(np.zeros(4))
+    return d
+
+
+def product() -> CompiledFaultDiagnosis:
+    return _diagnoses()[1]
+
+
+def index(faults: tuple[str, ...]) -> int:
+    return _diagnoses()[0].hypotheses.index(tuple(n for n in FAULT_NAMES if n in faults))
+
+
+def score_array(values: dict[tuple[str, ...], float]) -> np.ndarray:
+    scores = np.full(len(_diagnoses()[0].hypotheses), -math.inf)
+    scores[0] = 0.0
+    for faults, v in values.items():
+        scores[index(faults)] = v
+    return scores
+
+
+def ill_array(*ill: tuple[str, ...]) -> np.ndarray:
+    out = np.zeros(len(_diagnoses()[0].hypotheses), dtype=bool)
+    for faults in ill:
+        out[index(faults)] = True
+    return out
+
+
+@dataclasses.dataclass
+class Undecided:
+    states: dict[str, FaultState]
+    candidates: tuple[str, ...]
+    gap_rate: float
+    gap_previous: float
+
+
+def undecided_both(scores: dict, best: tuple[str, ...], periods_since_start: int, gap_rate: float = 0.0,
+                   gap_previous: float | None = None, ill: tuple = ()) -> list[Undecided]:
+    """``_undecided`` of the oracle and ``diagnosiskernel._undecided`` (compiled) on one situation:
+    an open episode ``periods_since_start`` periods old, nothing not isolable or suspected yet."""
+    s, b, ill_ = score_array(scores), index(best), ill_array(*ill)
+    d = oracle()
+    d.scores[:] = s
+    d.detected, d.k, d.episode_start = True, 100 + periods_since_start, 100
+    d.gap_rate, d._gap_previous = gap_rate, gap_previous
+    v = d._undecided(b, ill_)
+    out = [Undecided(v.states, v.candidates, d.gap_rate, d._gap_previous)]
+    p = product()
+    _, _, fs, ist, _, _ = dk.empty_state(len(p.hypotheses))
+    ist[dk.DETECTED], ist[dk.K], ist[dk.EPISODE_START] = 1, 100 + periods_since_start, 100
+    fs[dk.GAP_RATE] = gap_rate
+    if gap_previous is not None:
+        fs[dk.GAP_PREVIOUS], ist[dk.HAS_GAP] = gap_previous, 1
+    codes = np.zeros(4, dtype=np.int64)
+    dk._undecided(b, ill_, s.copy(), fs, ist, p._faults, p._subset, p._cf, codes)
+    states = {name: FaultState(int(c)) for name, c in zip(FAULT_NAMES, codes)}
+    out.append(Undecided(states, tuple(n for n in FAULT_NAMES if states[n] is FaultState.NOT_ISOLABLE),
+                         float(fs[dk.GAP_RATE]), float(fs[dk.GAP_PREVIOUS])))
+    return out
+
+
+def exact_gap(gap: float, above: float) -> tuple[float, float]:
+    """Two scores above ``above`` whose floating-point difference is exactly ``gap``."""
+    for i in range(1000):
+        best = above + gap + 0.125 * i
+        rival = best - gap
+        if best - rival == gap and rival >= above:
+            return best, rival
+    raise AssertionError("no exact pair")
+
+
+def _th():
+    return _diagnoses()[0].thresholds
+
+
+def _window_periods() -> int:
+    window = _diagnoses()[0].tuning.separation_window_s
+    n = round(window / PERIOD)
+    assert n * PERIOD == window      # exact: the edge cases below rely on it
+    return n
+
+
+def test_a_rival_whose_gap_cannot_grow_makes_both_not_isolable_after_the_window():
+    th, n = _th(), _window_periods()
+    scores = {(C,): th.detect + 6.0, (S,): th.detect + 3.0}          # gap 3 nats < h_isolate, no growth
+    for r in undecided_both(scores, (C,), n, gap_previous=3.0):
+        assert r.candidates == (S, C)
+        assert r.states == {Y: FaultState.OK, S: FaultState.NOT_ISOLABLE, C: FaultState.NOT_ISOLABLE,
+                            D: FaultState.OK}
+    # one period before the separation window is over: only suspected, no projection yet
+    for r in undecided_both(scores, (C,), n - 1, gap_previous=3.0):
+        assert r.candidates == ()
+        assert r.states == {Y: FaultState.OK, S: FaultState.SUSPECTED, C: FaultState.SUSPECTED, D: FaultState.OK}
+
+
+def test_a_projected_gap_of_exactly_h_isolate_is_enough_to_isolate():
+    th, n = _th(), _window_periods()
+    best, rival = exact_gap(th.isolate, above=th.detect)          # gap exactly h_isolate, no growth
+    for r in undecided_both({(C,): best, (S,): rival}, (C,), n, gap_previous=th.isolate):
+        assert r.candidates == (), "projected == h_isolate is isolable (not_isolable needs < h_isolate)"
+
+
+def test_the_projection_adds_the_averaged_gap_rate_over_the_horizon():
+    th, n = _th(), _window_periods()
+    horizon = oracle().tuning.horizon_s
+    gap = th.isolate - 1.5
+    # a growing gap (rate 1 nat/s over the 2 s horizon: +2 nats) will separate the two: no flag
+    for r in undecided_both({(C,): 40.0, (S,): 40.0 - gap}, (C,), n, gap_rate=1.0, gap_previous=gap):
+        assert gap + 1.0 * horizon >= th.isolate and r.candidates == ()
+    # a shrinking one is not extrapolated downwards (max(rate, 0)): still flagged, never "more" isolable
+    for r in undecided_both({(C,): 40.0, (S,): 40.0 - gap}, (C,), n, gap_rate=-5.0, gap_previous=gap):
+        assert r.candidates == (S, C)
+    # no growth, gap below h_isolate by 1.5: flagged (an offset added to the rate would hide it)
+    for r in undecided_both({(C,): 40.0, (S,): 40.0 - gap}, (C,), n, gap_rate=0.0, gap_previous=gap):
+        assert r.candidates == (S, C)
+    # a rate that only just fails: 0.7 nat/s * 2 s = 1.4 < 1.5
+    for r in undecided_both({(C,): 40.0, (S,): 40.0 - gap}, (C,), n, gap_rate=0.7, gap_previous=gap):
+        assert r.candidates == (S, C)
+
+
+def test_the_gap_rate_is_an_exponential_average_over_the_separation_window():
+    """``gap_rate += a (dgap/T - gap_rate)`` with ``a = 1 - exp(-T / window)``: after one window
+    of a constant rate the average has covered 1 - 1/e of the step."""
+    n = _window_periods()
+    window = oracle().tuning.separation_window_s
+    a = 1.0 - math.exp(-PERIOD / window)
+    assert oracle()._a_rate == pytest.approx(a, rel=1e-12)
+    assert product()._cf[dk.A_RATE] == pytest.approx(a, rel=1e-12)
+    assert (1.0 - a) ** n == pytest.approx(math.exp(-1.0), rel=1e-9)
+    # one step: the gap grew by 0.05 nats in a period = 5 nats/s, from an average of 1 nat/s
+    for r in undecided_both({(C,): 40.0, (S,): 37.0}, (C,), n, gap_rate=1.0, gap_previous=2.95):
+        assert r.gap_rate == pytest.approx(1.0 + a * (0.05 / PERIOD - 1.0), rel=1e-9)
+        assert r.gap_previous == 3.0
+    # no previous gap (first period with a rival) or an infinite one: the average is not updated
+    for previous in (None, -math.inf):
+        for r in undecided_both({(C,): 40.0, (S,): 37.0}, (C,), n, gap_rate=1.0, gap_previous=previous):
+            assert r.gap_rate == 1.0 and r.gap_previous == 3.0
+
+
+def test_the_strongest_rival_is_the_best_non_nested_explanation_above_detection():
+    th = _th()
+    # (S, C) is a superset of the best (C,): never its rival, however close; (Y,) below h_detect
+    # does not explain the data; of (S,) and (D,) the stronger one, (D,), is the rival
+    scores = {(C,): 40.0, (S, C): 39.9, (Y,): th.detect - 1e-9, (S,): th.detect, (D,): th.detect + 1.0}
+    d = oracle()
+    d.scores[:] = score_array(scores)
+    assert d._strongest_rival(index((C,))) == index((D,))
+    p = product()
+    assert dk._strongest_rival(index((C,)), score_array(scores), p._subset, p._cf) == index((D,))
+    # a rival at exactly h_detect explains the data (>=)
+    scores = {(C,): 40.0, (S,): th.detect}
+    d.scores[:] = score_array(scores)
+    assert d._strongest_rival(index((C,))) == index((S,))
+    assert dk._strongest_rival(index((C,)), score_array(scores), p._subset, p._cf) == index((S,))
+    # equal scores: the first (lowest index) stays the rival (strict >)
+    scores = {(C,): 40.0, (Y,): 30.0, (D,): 30.0}
+    d.scores[:] = score_array(scores)
+    assert d._strongest_rival(index((C,))) == index((Y,))
+    assert dk._strongest_rival(index((C,)), score_array(scores), p._subset, p._cf) == index((Y,))
+
+
+def test_the_suspected_set_takes_explanations_above_detection_within_h_isolate():
+    th = _th()
+    best, behind = exact_gap(th.isolate, above=th.detect)
+    # (D,) exactly h_isolate behind the best: too far; (S,) just within h_isolate: suspected
+    scores = {(C,): best, (D,): behind, (S,): math.nextafter(behind, math.inf)}
+    for r in undecided_both(scores, (C,), 0):
+        assert r.states == {Y: FaultState.OK, S: FaultState.SUSPECTED, C: FaultState.SUSPECTED, D: FaultState.OK}
+    # close to the best but just below h_detect: does not explain the data; at exactly h_detect: suspected
+    for r in undecided_both({(C,): th.detect + 1.0, (Y,): math.nextafter(th.detect, -math.inf)}, (C,), 0):
+        assert r.states[Y] is FaultState.OK and r.states[C] is FaultState.SUSPECTED
+    for r in undecided_both({(C,): th.detect + 1.0, (Y,): th.detect}, (C,), 0):
+        assert r.states[Y] is FaultState.SUSPECTED
+
+
+def test_an_ill_posed_best_explanation_is_not_isolable_once_it_beats_its_subsets():
+    th = _th()
+    pair = (S, C)
+    beaten = {pair: 60.0, (S,): 60.0 - th.isolate, (C,): 60.0 - th.isolate - 1.0}
+    for r in undecided_both(beaten, pair, 0, ill=(pair,)):
+        assert r.candidates == (S, C)
+        assert r.states[S] is FaultState.NOT_ISOLABLE and r.states[C] is FaultState.NOT_ISOLABLE
+    close = {pair: 60.0, (S,): 60.0 - th.isolate + 1e-6, (C,): 30.0}   # (S,) explains it nearly as well
+    for r in undecided_both(close, pair, 0, ill=(pair,)):
+        assert r.candidates == ()
+        assert r.states[S] is FaultState.SUSPECTED and r.states[C] is FaultState.SUSPECTED
+    for r in undecided_both(beaten, pair, 0):                           # well posed: just suspected
+        assert r.candidates == ()
+
+
+# ------------------------------------------------------------- end test and level test (both)
+
+@dataclasses.dataclass
+class Decided:
+    detected: bool
+    verdict: int
+    states: dict[str, FaultState]
+    end_score: float
+    relevel_score: float
+    relevels: int
+
+
+def decide_both(faults: tuple[str, ...], end_score: float, end_step: float, relevel_score: float = -math.inf,
+                relevel_step: float = -100.0) -> list[Decided]:
+    """One ``_decide`` of the oracle and of ``diagnosiskernel._decide`` (compiled) with hypothesis
+    ``faults`` confirmed and far ahead of every rival, its end statistic at ``end_score`` and the
+    end challenger's one-step log-likelihood ratio ``end_step`` (no restart), the level statistic
+    at ``relevel_score`` with step ``relevel_step``."""
+    j = index(faults)
+    scores = score_array({faults: 200.0})
+    out = []
+    d = oracle()
+    bank = d.bank
+    d.scores[:] = scores
+    d.detected, d.verdict, d.end_reference, d.k, d.episode_start = True, j, j, 400, 100
+    d.onset[j] = 150
+    d.end_score, d.relevel_score = end_score, relevel_score
+    bank.loglik[:] = 0.0
+    bank.loglik[bank.end], bank.loglik[bank.end_fresh] = end_step, -1e3
+    bank.loglik[bank.relevel], bank.loglik[bank.relevel_fresh] = relevel_step, -1e3
+    v = d._decide(j, ill_array())
+    out.append(Decided(d.detected, d.verdict, v.states, d.end_score, d.relevel_score, d.relevels))
+    p = product()
+    p.reset(np.zeros(4))
+    b = p.bank
+    scores_p, fs, ist = p.scores, p._fs, p._ist
+    scores_p[:] = scores
+    ist[dk.DETECTED], ist[dk.VERDICT], ist[dk.END_REFERENCE], ist[dk.K], ist[dk.EPISODE_START] = 1, j, j, 400, 100
+    p.onset[j] = 150
+    fs[dk.END_SCORE], fs[dk.RELEVEL_SCORE] = end_score, relevel_score
+    b.loglik[:] = 0.0
+    b.loglik[b.end], b.loglik[b.end_fresh] = end_step, -1e3
+    b.loglik[b.relevel], b.loglik[b.relevel_fresh] = relevel_step, -1e3
+    codes, magnitudes = np.zeros(4, dtype=np.int64), np.zeros(4)
+    dk._decide(j, ill_array(), b.mean_t, b.cov_t, b.hypothesis_of, b.loglik, b.info_gain_t, b._onset, scores_p,
+               p.onset, fs, ist, p._baseline_mean, p._faults, p._subset, p._fault_state, p._roles, p._cf, codes,
+               magnitudes)
+    states = {name: FaultState(int(c)) for name, c in zip(FAULT_NAMES, codes)}
+    out.append(Decided(bool(ist[dk.DETECTED]), int(ist[dk.VERDICT]), states, float(fs[dk.END_SCORE]),
+                       float(fs[dk.RELEVEL_SCORE]), int(ist[dk.RELEVELS])))
+    return out
+
+
+def test_the_end_test_clears_at_h_clear_not_at_h_isolate():
+    th = _th()
+    assert th.clear < th.isolate                      # 12.8 < 13.7 nats with calibration.toml
+    # an end statistic that reaches h_clear (and stays below h_isolate) closes the episode
+    start = 0.5 * (th.clear + th.isolate) - 0.25
+    for r in decide_both((Y,), start, 0.25):
+        assert th.clear <= start + 0.25 < th.isolate
+        assert not r.detected and r.verdict == 0
+        assert all(s is FaultState.OK for s in r.states.values())
+    # exactly h_clear: cleared (>=)
+    for r in decide_both((Y,), th.clear, 0.0):
+        assert not r.detected and r.verdict == 0
+    # just below: still confirmed, the statistic carried on
+    below = math.nextafter(th.clear, -math.inf)
+    for r in decide_both((Y,), below, 0.0):
+        assert r.detected and r.verdict == index((Y,))
+        assert r.states[Y] is FaultState.CONFIRMED
+        assert r.end_score == below
+
+
+def test_the_end_statistic_is_a_cusum_of_the_end_challenger():
+    th = _th()
+    for r in decide_both((Y,), 3.0, 1.5):              # continued: 3 + 1.5 (the fresh pair is far worse)
+        assert r.end_score == 4.5 and r.detected
+    for r in decide_both((Y,), 3.0, -1.0):
+        assert r.end_score == 2.0
+    assert 4.5 < th.clear
+
+
+def test_the_level_test_needs_h_isolate_and_h_isolate_over_gone():
+    th = _th()
+    # level statistic reaching h_isolate while the end statistic is far below: re-level, both reset
+    for r in decide_both((Y,), -50.0, 0.0, relevel_score=th.isolate - 0.5, relevel_step=0.5):
+        assert r.relevels == 1 and r.relevel_score == -math.inf and r.end_score == -math.inf
+        assert r.states[Y] is FaultState.CONFIRMED
+    # exactly h_isolate (>=), exactly h_isolate over the end statistic (0): re-level
+    for r in decide_both((Y,), 0.0, 0.0, relevel_score=th.isolate, relevel_step=0.0):
+        assert r.relevels == 1 and r.relevel_score == -math.inf
+    # below h_isolate: no re-level, the statistic carried on
+    for r in decide_both((Y,), -50.0, 0.0, relevel_score=th.isolate - 1.0, relevel_step=0.5):
+        assert r.relevels == 0 and r.relevel_score == th.isolate - 0.5
+    # "gone" explains the data nearly as well (end statistic within h_isolate): no re-level
+    for r in decide_both((Y,), 5.0, 0.0, relevel_score=th.isolate + 4.0, relevel_step=0.5):
+        assert 0.0 < r.relevel_score - r.end_score < th.isolate and r.relevels == 0
+
+
+# ------------------------------------------------------------- not-estimable rule (both)
+
+MULTIPLICATIVE = {C: 0, D: 1}
+
+
+@dataclasses.dataclass
+class Confirmed:
+    state: FaultState
+    magnitude: float
+    info_rate: float
+    unexcited: bool
+
+
+def confirmed_both(name: str, theta: float, info_rate: float, gain_rate: float, unexcited: bool = False,
+                   held: float = 123.0) -> list[Confirmed]:
+    """``_confirmed`` of the oracle and ``diagnosiskernel._confirmed`` (compiled) with the single
+    fault ``name`` confirmed: relative change ``theta`` since onset, averaged information rate
+    ``info_rate`` and this period's information gain ``gain_rate * T``."""
+    from ecu.fdi.bank import FAULT_STATE
+    j, k, i = index((name,)), FAULT_STATE[name], MULTIPLICATIVE.get(name)
+    out = []
+    d = oracle()
+    bank = d.bank
+    d.detected, d.verdict, d.baseline = True, j, None
+    row = bank.active[j - 1]
+    bank.mean[row, k] = bank.mean[bank.null, k] + theta
+    bank.info_gain[row, k] = gain_rate * PERIOD
+    if i is not None:
+        d.info_rate[i] = info_rate
+        d.unexcited[name] = unexcited
+    d.held[name] = held
+    v = d._confirmed(j)
+    out.append(Confirmed(v.states[name], v.magnitudes[name], float(d.info_rate[i]) if i is not None else 0.0,
+                         d.unexcited.get(name, False)))
+    assert all(v.states[n] is FaultState.OK and v.magnitudes[n] == 0.0 for n in FAULT_NAMES if n != name)
+    p = product()
+    p.reset(np.zeros(4))
+    b, fs, ist = p.bank, p._fs, p._ist
+    ist[dk.DETECTED], ist[dk.VERDICT], ist[dk.HAS_BASELINE] = 1, j, 0
+    b.mean_t[k, j] = b.mean_t[k, 0] + theta
+    b.info_gain_t[k, j] = gain_rate * PERIOD
+    n = FAULT_NAMES.index(name)
+    if i is not None:
+        fs[dk.INFO_RATE + i] = info_rate
+        ist[dk.UNEXCITED + i] = int(unexcited)
+    fs[dk.HELD + n] = held
+    codes, magnitudes = np.zeros(4, dtype=np.int64), np.zeros(4)
+    dk._confirmed(b.mean_t, b.info_gain_t, p._baseline_mean, fs, ist, p._faults, p._fault_state, p._cf, codes,
+                  magnitudes)
+    out.append(Confirmed(FaultState(int(codes[n])), float(magnitudes[n]),
+                         float(fs[dk.INFO_RATE + i]) if i is not None else 0.0,
+                         bool(ist[dk.UNEXCITED + i]) if i is not None else False))
+    return out
+
+
+def rate_for(separation: float, size: float) -> float:
+    """The information rate whose expected separation ``1/2 size^2 I H`` is ``separation``."""
+    return separation / (0.5 * size * size * _diagnoses()[0].tuning.horizon_s)
+
+
+@pytest.mark.parametrize("name", [C, D])
+def test_an_excited_multiplicative_fault_is_confirmed_with_its_magnitude(name):
+    th, nominal = _th(), _diagnoses()[0]._nominal[MULTIPLICATIVE[name]]
+    rate = rate_for(0.75 * th.clear, 0.3)
+    for r in confirmed_both(name, -0.3, rate, rate):
+        assert r.state is FaultState.CONFIRMED and not r.unexcited
+        assert r.magnitude == pytest.approx(-0.3 * nominal, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", [C, D])
+def test_a_fading_excitation_makes_it_not_estimable_with_the_magnitude_held(name):
+    th = _th()
+    rate = rate_for(0.4 * th.clear, 0.3)                  # below h_clear / 2: not estimable
+    for r in confirmed_both(name, -0.3, rate, rate, held=-700.0):
+        assert r.state is FaultState.NOT_ESTIMABLE and r.unexcited
+        assert r.magnitude == -700.0                      # the last confident magnitude
+
+
+@pytest.mark.parametrize("name", [C, D])
+def test_not_estimable_has_a_hysteresis_from_h_clear_over_two_to_h_clear(name):
+    th, nominal = _th(), _diagnoses()[0]._nominal[MULTIPLICATIVE[name]]
+    rate = rate_for(0.75 * th.clear, 0.3)                 # between h_clear / 2 and h_clear
+    for r in confirmed_both(name, -0.3, rate, rate, unexcited=True, held=-700.0):
+        assert r.state is FaultState.NOT_ESTIMABLE and r.magnitude == -700.0
+    rate = rate_for(1.25 * th.clear, 0.3)                 # above h_clear: estimable again
+    for r in confirmed_both(name, -0.3, rate, rate, unexcited=True, held=-700.0):
+        assert r.state is FaultState.CONFIRMED and r.magnitude == pytest.approx(-0.3 * nominal, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", [C, D])
+def test_a_small_fault_is_judged_at_the_declared_minimum_size(name):
+    th = _th()
+    g_min = _diagnoses()[0].tuning.minimum_fault[FAULT_NAMES.index(name)]
+    theta = 0.1 * g_min
+    rate = rate_for(0.75 * th.clear, g_min)               # enough for g_min, far too little for theta
+    for r in confirmed_both(name, theta, rate, rate):
+        assert r.state is FaultState.CONFIRMED
+    rate = rate_for(0.4 * th.clear, g_min)
+    for r in confirmed_both(name, theta, rate, rate):
+        assert r.state is FaultState.NOT_ESTIMABLE
+
+
+@pytest.mark.parametrize("name", [C, D])
+def test_the_information_rate_is_averaged_over_the_separation_window(name):
+    a = 1.0 - math.exp(-PERIOD / _diagnoses()[0].tuning.separation_window_s)
+    for r in confirmed_both(name, -0.3, 1000.0, 3000.0):
+        assert r.info_rate == pytest.approx(1000.0 + a * 2000.0, rel=1e-9)
+
+
+def test_a_confirmed_sensor_fault_reports_its_filter_mean():
+    for name in (Y, S):
+        for r in confirmed_both(name, 0.02, 0.0, 0.0):
+            assert r.state is FaultState.CONFIRMED and r.magnitude == pytest.approx(0.02, rel=1e-9, abs=1e-15)
+
+
+# ------------------------------------------------- ill-posed supersets, information at confirmation
+
+def hidden_both(variance: float) -> list[bool]:
+    """Whether the ill-posed (S, C) can still hide a minimum-size steering-angle bias beyond
+    (C,), its variance of that bias being ``variance``: oracle and kernel (compiled)."""
+    from ecu.fdi.bank import FAULT_STATE
+    sup, sub, k = index((S, C)), index((C,)), FAULT_STATE[S]
+    d = oracle()
+    d.bank.cov[d.bank.active[sup - 1], k, k] = variance
+    p = product()
+    p.reset(np.zeros(4))
+    p.bank.cov_t[k, k, sup] = variance
+    return [d._hidden(sup, sub), dk._hidden(p.bank.cov_t, p._faults, p._fault_state, p._cf, sup, sub)]
+
+
+def test_an_ill_posed_superset_hides_a_fault_while_its_expected_separation_is_below_h_exclude():
+    th = _th()
+    g_min = _diagnoses()[0].tuning.minimum_fault[FAULT_NAMES.index(S)]
+    edge = 0.5 * g_min * g_min / th.exclude            # the variance at which 1/2 (g/sigma)^2 = h_exclude
+    assert hidden_both(2.0 * edge) == [True, True]
+    assert hidden_both(0.5 * edge) == [False, False]
+    assert hidden_both(0.0) == [True, True]             # no information at all: cannot rule it out
+    assert hidden_both(-1e-12) == [True, True]
+    for v in (edge, math.nextafter(edge, 0.0), math.nextafter(edge, 1.0)):
+        if 0.5 * g_min * g_min / v == th.exclude:       # exactly h_exclude: ruled out (< is strict)
+            assert hidden_both(v) == [False, False]
+            break
+    else:
+        pytest.fail("no variance gives exactly h_exclude")
+
+
+def start_verdict_both(faults: tuple[str, ...], variance: float, periods: int) -> list[np.ndarray]:
+    """Information rates (C_af, R_s) after ``_start_verdict`` of ``faults``, ``periods`` after its
+    onset, its active filter's variance of every multiplicative fault ``variance``."""
+    from ecu.fdi.bank import FAULT_STATE
+    j = index(faults)
+    d = oracle()
+    d.k, d.onset[j] = 500, 500 - periods
+    for name in (C, D):
+        d.bank.cov[d.bank.active[j - 1], FAULT_STATE[name], FAULT_STATE[name]] = variance
+    d._start_verdict(j)
+    p = product()
+    p.reset(np.zeros(4))
+    p._ist[dk.K], p.onset[j] = 500, 500 - periods
+    for name in (C, D):
+        p.bank.cov_t[FAULT_STATE[name], FAULT_STATE[name], j] = variance
+    dk._start_verdict(j, p._fs, p._ist, p.bank.cov_t, p.onset, p.bank._onset, p._faults, p._fault_state, p._cf)
+    assert p._ist[dk.VERDICT] == j and d.verdict == j
+    return [d.info_rate.copy(), p._fs[dk.INFO_RATE:dk.INFO_RATE + 2].copy()]
+
+
+def test_the_information_rate_at_confirmation_is_the_mean_since_onset():
+    """``I = (1/var - 1/prior) / elapsed``, prior = onset prior + the no-fault filter's variance."""
+    from ecu.fdi.bank import FAULT_STATE
+    d = oracle()
+    j = index((C,))
+    k = FAULT_STATE[C]
+    prior = d.bank._onset[j, k] + d.bank.cov[d.bank.null, k, k]
+    variance = 0.25 * prior
+    for rates in start_verdict_both((C,), variance, 40):
+        assert rates[0] == pytest.approx((1.0 / variance - 1.0 / prior) / (40 * PERIOD), rel=1e-12)
+        assert rates[1] == 0.0                           # not in the hypothesis: not touched
+    for rates in start_verdict_both((C,), variance, 0):   # onset this period: one period elapsed
+        assert rates[0] == pytest.approx((1.0 / variance - 1.0 / prior) / PERIOD, rel=1e-12)
+    for rates in start_verdict_both((C,), 2.0 * prior, 40):   # no information gained: 0, not negative
+        assert rates[0] == 0.0
+    jd = index((D,))
+    kd = FAULT_STATE[D]
+    prior_d = d.bank._onset[jd, kd] + d.bank.cov[d.bank.null, kd, kd]
+    for rates in start_verdict_both((D,), 0.5 * prior_d, 10):
+        assert rates[0] == 0.0
+        assert rates[1] == pytest.approx((2.0 / prior_d - 1.0 / prior_d) / (10 * PERIOD), rel=1e-12)
+
+
+# --------------------------------------------------------------------- grid speed (shared code)
+
+def test_the_ill_posed_table_is_read_at_the_nearest_grid_speed():
+    d, p = _diagnoses()
+    speeds = d.grid.speeds_m_per_s
+    step = speeds[1] - speeds[0]
+    for diagnosis in (d, p):
+        assert diagnosis._grid_index(speeds[0] + 0.5 * step) == 1            # half-way rounds up
+        assert diagnosis._grid_index(speeds[0] + 0.49 * step) == 0
+        assert diagnosis._grid_index(speeds[3]) == 3
+        assert diagnosis._grid_index(speeds[-1]) == speeds.size - 1
+        assert diagnosis._grid_index(speeds[-1] + 10.0) == speeds.size - 1   # clamped at the top
+
+
+# ----------------------------------------------- whole scenarios on the oracle, against the truth
+
+@functools.lru_cache(maxsize=None)
+def full_traces(name: str, seed: int, duration: float | None = None):
+    from plant.scenario import load_scenario, scenario_with
+    from sbwsim.lockstep import run_lockstep
+    scenario = load_scenario(name)
+    if duration is not None:
+        scenario = scenario_with(scenario, duration=duration)
+    return (run_lockstep(scenario, PERIOD, seed=seed),
+            run_lockstep(scenario, PERIOD, tuning=CoreTuning(compiled=False), seed=seed))
+
+
+def test_oracle_reaches_not_estimable_with_the_magnitude_held():
+    """paper-fig8 (tests/integration/test_verdicts_states.py on the product): after the excitation
+    fades the confirmed ΔC_af is not estimable, its held magnitude within 10 % of the truth."""
+    product, oracle_trace = full_traces("paper-fig8", 1)
+    for tr in (oracle_trace, product):
+        states, magnitude = tr.states[C], tr.reconstructed[C]
+        unexcited = states == FaultState.NOT_ESTIMABLE
+        assert unexcited.any()
+        true_fault = np.min(tr.truth[C])
+        assert np.all(np.abs(magnitude[unexcited] - true_fault) <= 0.1 * abs(true_fault))
+        for other in (Y, S, D):
+            assert not np.any(tr.states[other] == FaultState.CONFIRMED), other
+    assert_identical(product, oracle_trace)
+
+
+def test_oracle_and_product_agree_on_two_simultaneous_faults():
+    """8 s of paper-fig9-11 (yaw-rate sensor and damping faults at once): identical states and magnitudes."""
+    product, oracle_trace = full_traces("paper-fig9-11", 4, 8.0)
+    assert any(np.any(s == FaultState.CONFIRMED) for s in product.states.values())
+    assert_identical(product, oracle_trace)
+
+
+# -------------------------------------------------- short runs on the oracle, against the truth
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_oracle_short_run_verdicts_against_the_truth(name):
+    check_case(name, 1, compiled=False)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_product_and_oracle_give_identical_short_run_verdicts(name):
+    product, oracle = trace(name, 1, True), trace(name, 1, False)
+    assert_identical(product, oracle)
+    assert any(np.any(s != FaultState.OK) for s in product.states.values())      # not vacuous
