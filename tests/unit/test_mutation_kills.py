@@ -27,7 +27,7 @@ from ecu.calibration import load_calibration
 from ecu.fdi import diagnosiskernel as dk
 from ecu.fdi.compileddiagnosis import CompiledFaultDiagnosis
 from ecu.fdi.core import CoreTuning, EcuCore
-from ecu.fdi.decision import DecisionTuning, Thresholds
+from ecu.fdi.decision import DecisionTuning, Thresholds, confirmable
 from ecu.fdi.diagnosis import FaultDiagnosis
 from ecu.fdi.model import FAULT_NAMES
 from ecu.fdi.monitor import FaultState
@@ -263,6 +263,34 @@ def test_an_ill_posed_best_explanation_is_not_isolable_once_it_beats_its_subsets
         assert r.states[S] is FaultState.SUSPECTED and r.states[C] is FaultState.SUSPECTED
     for r in undecided_both(beaten, pair, 0):                           # well posed: just suspected
         assert r.candidates == ()
+
+
+def confirmable_both(j: tuple[str, ...], scores: dict) -> list[bool]:
+    """``ecu.fdi.decision.confirmable`` (with the oracle's ``_hidden``) and the kernel's
+    ``_confirmable`` (compiled) on the calibrated thresholds, nothing ill-posed."""
+    d, p = _diagnoses()
+    s, jj, ill = score_array(scores), index(j), ill_array()
+    return [confirmable(jj, s, d.hypotheses, ill, lambda i: d._hidden(i, jj), d.thresholds),
+            dk._confirmable(jj, s, p._faults, p._subset, ill, p.bank.cov_t, p._fault_state, p._cf)]
+
+
+def test_confirmation_ties_on_the_calibrated_thresholds():
+    th = _th()
+    assert confirmable_both((Y,), {(Y,): th.detect}) == [True, True]                       # W = h_detect
+    assert confirmable_both((Y,), {(Y,): math.nextafter(th.detect, -math.inf)}) == [False, False]
+    best, behind = exact_gap(th.isolate, above=th.detect)
+    # a non-nested rival exactly h_isolate behind is beaten (the gap must not be < h_isolate)
+    assert confirmable_both((Y,), {(Y,): best, (S,): behind}) == [True, True]
+    assert confirmable_both((Y,), {(Y,): best, (S,): math.nextafter(behind, math.inf)}) == [False, False]
+    # a superset exactly h_isolate better justifies its extra fault: the subset is not confirmed
+    assert confirmable_both((Y,), {(Y, D): best, (Y,): behind}) == [False, False]
+    assert confirmable_both((Y,), {(Y, D): best, (Y,): math.nextafter(behind, math.inf)}) == [True, True]
+
+
+def test_the_kernel_cusum_keeps_the_running_onset_on_a_tie():
+    assert dk._cusum(1.0, 1.0, 2.0) == (2.0, False)
+    assert dk._cusum(1.0, 1.0, math.nextafter(2.0, math.inf)) == (math.nextafter(2.0, math.inf), True)
+    assert dk._cusum(-math.inf, 1.0, -5.0) == (-5.0, True)
 
 
 # ------------------------------------------------------------- end test and level test (both)
