@@ -595,6 +595,248 @@ def test_the_ill_posed_table_is_read_at_the_nearest_grid_speed():
         assert diagnosis._grid_index(speeds[-1] + 10.0) == speeds.size - 1   # clamped at the top
 
 
+# ------------------------------------------- the statistics of oracle and kernel, period by period
+
+def decision_state(d) -> dict:
+    """The decision state of a diagnosis (oracle attributes or the kernel's arrays), comparable."""
+    if isinstance(d, CompiledFaultDiagnosis):
+        fs, ist = d._fs, d._ist
+        has_gap, has_baseline = bool(ist[dk.HAS_GAP]), bool(ist[dk.HAS_BASELINE])
+        return {"scores": d.scores.copy(), "onset": [int(v) for v in d.onset[1:]], "k": int(ist[dk.K]),
+                "detected": bool(ist[dk.DETECTED]), "verdict": int(ist[dk.VERDICT]),
+                "end_reference": int(ist[dk.END_REFERENCE]) if ist[dk.DETECTED] else 0,
+                "episode_start": int(ist[dk.EPISODE_START]), "relevels": int(ist[dk.RELEVELS]),
+                "end_score": float(fs[dk.END_SCORE]), "relevel_score": float(fs[dk.RELEVEL_SCORE]),
+                "gap_rate": float(fs[dk.GAP_RATE]), "gap_previous": float(fs[dk.GAP_PREVIOUS]) if has_gap else None,
+                "info_rate": fs[dk.INFO_RATE:dk.INFO_RATE + 2].copy(), "held": fs[dk.HELD:dk.HELD + 4].copy(),
+                "unexcited": [bool(v) for v in ist[dk.UNEXCITED:dk.UNEXCITED + 2]],
+                "not_isolable": [bool(v) for v in ist[dk.NOT_ISOLABLE:dk.NOT_ISOLABLE + 4]],
+                "suspected": [bool(v) for v in ist[dk.SUSPECTED:dk.SUSPECTED + 4]],
+                "baseline": d._baseline_mean.copy() if has_baseline else None,
+                "gain_mask": d.bank.gain_mask_t.T.copy(), "mean": d.bank.mean_t.T.copy()}
+    return {"scores": d.scores.copy(), "onset": [int(v) for v in d.onset[1:]], "k": d.k, "detected": d.detected,
+            "verdict": d.verdict, "end_reference": d.end_reference if d.detected else 0,
+            "episode_start": d.episode_start, "relevels": d.relevels, "end_score": d.end_score,
+            "relevel_score": d.relevel_score, "gap_rate": d.gap_rate, "gap_previous": d._gap_previous,
+            "info_rate": d.info_rate.copy(), "held": np.array([d.held[n] for n in FAULT_NAMES]),
+            "unexcited": [d.unexcited[n] for n in (C, D)], "not_isolable": [n in d.not_isolable for n in FAULT_NAMES],
+            "suspected": [n in d.suspected for n in FAULT_NAMES],
+            "baseline": d.baseline[0].copy() if d.baseline is not None else None,
+            "gain_mask": d.bank.gain_mask.copy(), "mean": d.bank.mean.copy()}
+
+
+def _close(a, b) -> bool:
+    if a is None or b is None:
+        return a is b
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    same_inf = np.array_equal(np.isinf(a), np.isinf(b)) and np.array_equal(a[np.isinf(a)], b[np.isinf(b)])
+    fa, fb = a[np.isfinite(a)], b[np.isfinite(b)]
+    return bool(same_inf and fa.shape == fb.shape and np.allclose(fa, fb, rtol=1e-7, atol=1e-9))
+
+
+def run_both(name: str, seed: int):
+    """Both diagnoses stepped on the same plant samples (the short run of ``name``); yields per period."""
+    from plant.simulator import PlantSimulator
+    from ecu.fdi.core import EcuInputs
+    from tests.integration.test_verdicts_fast import shortened
+    scenario = shortened(CASES[name], seed)
+    calibration = load_calibration().with_period(PERIOD)
+    cores = EcuCore(calibration, CoreTuning(compiled=False)), EcuCore(calibration)
+    plant = PlantSimulator(scenario)
+    for k in range(int(round(scenario.duration_s / PERIOD))):
+        sample = plant.step_to(k * PERIOD)
+        inputs = EcuInputs(sample.measured_sideslip_rad, sample.measured_yaw_rate_rad_per_s,
+                           sample.measured_steering_angle_rad, sample.measured_steering_rate_rad_per_s,
+                           sample.torque_command_n_m, sample.speed_m_per_s, valid=sample.sideslip_valid)
+        for core in cores:
+            core.step(inputs)
+        yield k, cores[0].diagnosis, cores[1].diagnosis
+
+
+@pytest.mark.parametrize("name", ["yaw-rate-step", "paper-fig8", "ill-posed-caf-delta-bias"])
+def test_oracle_and_kernel_statistics_agree_period_by_period(name):
+    """Not only the verdicts: every statistic, flag, average, held magnitude, the baseline and the
+    gain mask of the two implementations of the same rules agree each period."""
+    detected = 0
+    for k, oracle_d, product_d in run_both(name, 1):
+        a, b = decision_state(oracle_d), decision_state(product_d)
+        if not a["detected"]:             # the kernel's tests start from 0, the oracle's from -inf:
+            for key in ("end_score", "relevel_score", "gap_rate", "gap_previous"):   # unused until then
+                del a[key], b[key]
+        elif not a["verdict"]:
+            del a["relevel_score"], b["relevel_score"]
+        for key in a:
+            if isinstance(a[key], (bool, int, list)) or a[key] is None or b[key] is None:
+                assert a[key] == b[key], (k, key, a[key], b[key])
+            else:
+                assert _close(a[key], b[key]), (k, key, a[key], b[key])
+        detected += a["detected"]
+    assert detected > 0
+
+
+# ------------------------------------------------------------- the nuisance freeze (both, one step)
+
+def step_both(top: tuple[tuple[str, ...], float] | None, previous_top: float | None = None) -> list[dict]:
+    """One ``step`` of each diagnosis on a still measurement, nothing detected, every statistic
+    -inf but ``top`` = (hypothesis, W); ``previous_top``: one step before with that statistic."""
+    out = []
+    speed = float(_diagnoses()[0].grid.speeds_m_per_s[10])
+    for d in _diagnoses():
+        d.reset(np.zeros(4))
+        for value in ([previous_top] if previous_top is not None else []) + [None]:
+            d.scores[1:] = -math.inf
+            if top is not None:
+                d.scores[index(top[0])] = top[1] if value is None else value
+            null_mean = (d.bank.mean_t[:, 0] if isinstance(d, CompiledFaultDiagnosis) else d.bank.mean[0]).copy()
+            d.step(np.zeros(4), 0.0, speed)
+        state = decision_state(d)
+        state["null_mean_before"] = null_mean
+        out.append(state)
+    return out
+
+
+def test_the_nuisance_freezes_at_half_h_isolate_before_detection():
+    th = _th()
+    for r in step_both(((C,), 0.5 * th.isolate)):              # exactly h_isolate / 2: frozen (>=)
+        assert not r["detected"]
+        assert r["baseline"] is not None and np.array_equal(r["baseline"], r["null_mean_before"])
+        assert np.all(r["gain_mask"][0, 4:9] == 0.0)
+    for r in step_both(((Y,), 0.5 * th.isolate)):              # hypothesis 1 counts too
+        assert r["baseline"] is not None and np.all(r["gain_mask"][0, 4:9] == 0.0)
+    for r in step_both(((C,), math.nextafter(0.5 * th.isolate, -math.inf))):
+        assert r["baseline"] is None and np.all(r["gain_mask"][0, 4:9] == 1.0)
+    for r in step_both(None):
+        assert r["baseline"] is None and np.all(r["gain_mask"][0, 4:9] == 1.0)
+
+
+def test_the_baseline_is_the_null_filter_at_the_freeze_and_is_dropped_on_thawing():
+    th = _th()
+    # not frozen, then frozen: the baseline is the no-fault filter at the start of the freezing period
+    for r in step_both(((C,), 0.5 * th.isolate), previous_top=0.0):
+        assert r["baseline"] is not None and np.array_equal(r["baseline"], r["null_mean_before"])
+    # frozen, then not: no baseline (the no-fault filter learns again; a later freeze takes a new one)
+    for r in step_both(((C,), 0.0), previous_top=th.isolate):
+        assert r["baseline"] is None and np.all(r["gain_mask"][0, 4:9] == 1.0)
+
+
+def test_the_confident_filters_never_learn_the_nuisance():
+    d = _diagnoses()[0]
+    bank = d.bank
+    for r in step_both(((C,), 0.0)):
+        mask = r["gain_mask"]
+        assert np.all(mask[bank.confident][:, 4:9] == 0.0)
+        assert np.all(mask[bank.confident][:, :4] == 1.0) and np.all(mask[bank.confident][:, 9:] == 1.0)
+        assert np.all(mask[bank.active][:, 4:9] == 1.0)
+
+
+def test_detection_at_exactly_h_detect(monkeypatch):
+    """``detected`` when ``max_j W_j >= h_detect`` (oracle: the statistics after the step's CUSUM
+    are set through ``cusum_restart``; the kernel's comparison is the same line of diagnosis_step)."""
+    import ecu.fdi.diagnosis as diagnosis_module
+    th = _th()
+    speed = float(_diagnoses()[0].grid.speeds_m_per_s[10])
+    for value, expected in ((th.detect, True), (math.nextafter(th.detect, -math.inf), False)):
+        after = score_array({(D,): value})[1:]
+        monkeypatch.setattr(diagnosis_module, "cusum_restart",
+                            lambda score, c, r, after=after: (after.copy(), np.zeros(after.size, dtype=bool)))
+        d = oracle()
+        d.step(np.zeros(4), 0.0, speed)
+        assert d.detected is expected, value
+        monkeypatch.undo()
+
+
+def test_a_new_verdict_starts_estimable():
+    """At confirmation the not-estimable flags restart from False: the first period applies the
+    entry threshold h_clear / 2, not the exit threshold h_clear."""
+    from ecu.fdi.bank import FAULT_STATE
+    th = _th()
+    j, k = index((C,)), FAULT_STATE[C]
+    results = []
+    d = oracle()
+    d.detected, d.k = True, 500
+    d.unexcited[C] = True                                       # left over from an earlier verdict
+    d._start_verdict(j)
+    row = d.bank.active[j - 1]
+    d.bank.mean[row, k] = d.bank.mean[d.bank.null, k] - 0.3
+    d.info_rate[0] = rate_for(0.75 * th.clear, 0.3)
+    d.bank.info_gain[row, k] = d.info_rate[0] * PERIOD
+    results.append(d._confirmed(j).states[C])
+    p = product()
+    p.reset(np.zeros(4))
+    p._ist[dk.DETECTED], p._ist[dk.K], p._ist[dk.UNEXCITED] = 1, 500, 1
+    b = p.bank
+    dk._start_verdict(j, p._fs, p._ist, b.cov_t, p.onset, b._onset, p._faults, p._fault_state, p._cf)
+    b.mean_t[k, j] = b.mean_t[k, 0] - 0.3
+    p._fs[dk.INFO_RATE] = rate_for(0.75 * th.clear, 0.3)
+    b.info_gain_t[k, j] = p._fs[dk.INFO_RATE] * PERIOD
+    codes, magnitudes = np.zeros(4, dtype=np.int64), np.zeros(4)
+    dk._confirmed(b.mean_t, b.info_gain_t, p._baseline_mean, p._fs, p._ist, p._faults, p._fault_state, p._cf, codes,
+                  magnitudes)
+    results.append(FaultState(int(codes[2])))
+    assert results == [FaultState.CONFIRMED, FaultState.CONFIRMED]
+
+
+# ------------------------------------------------------------- a new episode (both)
+
+def test_the_first_period_of_an_episode_does_not_run_the_end_test():
+    """The end filters are seeded from the episode's reference at the end of its first period:
+    before that the end statistic must not move, whatever the (stale) end rows score."""
+    th = _th()
+    j = index((Y,))                                            # hypothesis 1: the first reference
+    results = []
+    d = oracle()
+    d.scores[:] = score_array({(Y,): th.detect + 1.0})
+    d.detected, d.episode_start = True, d.k
+    d.bank.loglik[:] = 0.0
+    d.bank.loglik[d.bank.end] = d.bank.loglik[d.bank.end_fresh] = 2.0 * th.clear
+    v = d._decide(j, ill_array())
+    results.append((d.detected, d.end_score, v.states[Y]))
+    p = product()
+    p.reset(np.zeros(4))
+    p.scores[:] = score_array({(Y,): th.detect + 1.0})
+    p._ist[dk.DETECTED] = 1
+    b = p.bank
+    b.loglik[:] = 0.0
+    b.loglik[b.end] = b.loglik[b.end_fresh] = 2.0 * th.clear
+    codes, magnitudes = np.zeros(4, dtype=np.int64), np.zeros(4)
+    dk._decide(j, ill_array(), b.mean_t, b.cov_t, b.hypothesis_of, b.loglik, b.info_gain_t, b._onset, p.scores,
+               p.onset, p._fs, p._ist, p._baseline_mean, p._faults, p._subset, p._fault_state, p._roles, p._cf, codes,
+               magnitudes)
+    results.append((bool(p._ist[dk.DETECTED]), float(p._fs[dk.END_SCORE]), FaultState(int(codes[0]))))
+    for detected, end_score, state in results:
+        assert detected and end_score == -math.inf and state is FaultState.CONFIRMED     # not cleared
+
+
+def test_a_new_episode_starts_with_no_gap_rate_and_no_held_magnitude():
+    th, n = _th(), _window_periods()
+    gap = th.isolate - 1.0
+    d = oracle()                                               # right after reset: a fresh episode
+    d.scores[:] = score_array({(C,): 40.0, (S,): 40.0 - gap})
+    d.detected, d.k = True, d.episode_start + n
+    v = d._undecided(index((C,)), ill_array())
+    assert d.gap_rate == 0.0 and v.candidates == (S, C)         # projected = the gap itself
+    p = product()
+    p.reset(np.zeros(4))
+    assert p._fs[dk.GAP_RATE] == 0.0 and np.all(p._fs[dk.HELD:dk.HELD + 4] == 0.0)
+    # a multiplicative fault not estimable from its first confirmed period has no confident magnitude: 0
+    d = oracle()
+    j = index((C,))
+    d.detected, d.verdict = True, j
+    d.info_rate[0] = 0.0
+    v = d._confirmed(j)
+    assert v.states[C] is FaultState.NOT_ESTIMABLE and v.magnitudes[C] == 0.0
+
+
+def test_the_averaging_gain_follows_the_declared_window():
+    """``a = 1 - exp(-T / window)`` for a window other than calibration.toml's 1 s."""
+    calibration = load_calibration().with_period(PERIOD)
+    for window in (0.25, 2.0):
+        decision = dataclasses.replace(calibration.decision_tuning(), separation_window_s=window)
+        d = FaultDiagnosis(_diagnoses()[0].grid, _diagnoses()[0]._ill_posed, calibration.bank_tuning(), decision,
+                           (2500.0, 301.68))
+        assert d._a_rate == pytest.approx(1.0 - math.exp(-PERIOD / window), rel=1e-12)
+
+
 # ----------------------------------------------- whole scenarios on the oracle, against the truth
 
 @functools.lru_cache(maxsize=None)
