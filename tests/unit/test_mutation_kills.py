@@ -121,6 +121,7 @@ def undecided_both(scores: dict, best: tuple[str, ...], periods_since_start: int
     d.detected, d.k, d.episode_start = True, 100 + periods_since_start, 100
     d.gap_rate, d._gap_previous = gap_rate, gap_previous
     v = d._undecided(b, ill_)
+    assert v.detected is True and v.best == best          # an open episode, whatever the states
     out = [Undecided(v.states, v.candidates, d.gap_rate, d._gap_previous)]
     p = product()
     _, _, fs, ist, _, _ = dk.empty_state(len(p.hypotheses))
@@ -229,6 +230,13 @@ def test_the_strongest_rival_is_the_best_non_nested_explanation_above_detection(
     d.scores[:] = score_array(scores)
     assert d._strongest_rival(index((C,))) == index((S,))
     assert dk._strongest_rival(index((C,)), score_array(scores), p._subset, p._cf) == index((S,))
+    # no other explanation above h_detect: no rival (0), and no projection
+    scores = {(C,): 40.0, (Y,): th.detect - 1.0, (S, C): 39.0}
+    d.scores[:] = score_array(scores)
+    assert d._strongest_rival(index((C,))) == 0
+    assert dk._strongest_rival(index((C,)), score_array(scores), p._subset, p._cf) == 0
+    for r in undecided_both({(Y,): 40.0, (S,): th.detect - 1.0}, (Y,), 2 * _window_periods(), gap_previous=0.0):
+        assert r.candidates == () and r.states[Y] is FaultState.SUSPECTED
     # equal scores: the first (lowest index) stays the rival (strict >)
     scores = {(C,): 40.0, (Y,): 30.0, (D,): 30.0}
     d.scores[:] = score_array(scores)
@@ -253,15 +261,21 @@ def test_the_suspected_set_takes_explanations_above_detection_within_h_isolate()
 def test_an_ill_posed_best_explanation_is_not_isolable_once_it_beats_its_subsets():
     th = _th()
     pair = (S, C)
-    beaten = {pair: 60.0, (S,): 60.0 - th.isolate, (C,): 60.0 - th.isolate - 1.0}
+    best, behind = exact_gap(th.isolate, above=th.detect)
+    beaten = {pair: best, (S,): behind, (C,): behind - 1.0}     # (S,) exactly h_isolate behind: beaten
     for r in undecided_both(beaten, pair, 0, ill=(pair,)):
         assert r.candidates == (S, C)
         assert r.states[S] is FaultState.NOT_ISOLABLE and r.states[C] is FaultState.NOT_ISOLABLE
-    close = {pair: 60.0, (S,): 60.0 - th.isolate + 1e-6, (C,): 30.0}   # (S,) explains it nearly as well
+    close = {pair: best, (S,): math.nextafter(behind, math.inf), (C,): 30.0}   # (S,) explains it nearly as well
     for r in undecided_both(close, pair, 0, ill=(pair,)):
         assert r.candidates == ()
         assert r.states[S] is FaultState.SUSPECTED and r.states[C] is FaultState.SUSPECTED
     for r in undecided_both(beaten, pair, 0):                           # well posed: just suspected
+        assert r.candidates == ()
+    # every subset counts, hypothesis 1 (the yaw-rate sensor) included
+    for r in undecided_both({(Y, D): 60.0, (Y,): 59.0, (D,): 20.0}, (Y, D), 0, ill=((Y, D),)):
+        assert r.candidates == ()
+    for r in undecided_both({(Y, D): 60.0, (D,): 59.0, (Y,): 20.0}, (Y, D), 0, ill=((Y, D),)):
         assert r.candidates == ()
 
 
@@ -324,6 +338,7 @@ def decide_both(faults: tuple[str, ...], end_score: float, end_step: float, rele
     bank.loglik[bank.end], bank.loglik[bank.end_fresh] = end_step, -1e3
     bank.loglik[bank.relevel], bank.loglik[bank.relevel_fresh] = relevel_step, -1e3
     v = d._decide(j, ill_array())
+    assert v.detected is d.detected                     # the verdict reports whether the episode is open
     out.append(Decided(d.detected, d.verdict, v.states, d.end_score, d.relevel_score, d.relevels))
     p = product()
     p.reset(np.zeros(4))
@@ -424,6 +439,7 @@ def confirmed_both(name: str, theta: float, info_rate: float, gain_rate: float, 
         d.unexcited[name] = unexcited
     d.held[name] = held
     v = d._confirmed(j)
+    assert v.detected is True
     out.append(Confirmed(v.states[name], v.magnitudes[name], float(d.info_rate[i]) if i is not None else 0.0,
                          d.unexcited.get(name, False)))
     assert all(v.states[n] is FaultState.OK and v.magnitudes[n] == 0.0 for n in FAULT_NAMES if n != name)
@@ -479,6 +495,23 @@ def test_not_estimable_has_a_hysteresis_from_h_clear_over_two_to_h_clear(name):
     rate = rate_for(1.25 * th.clear, 0.3)                 # above h_clear: estimable again
     for r in confirmed_both(name, -0.3, rate, rate, unexcited=True, held=-700.0):
         assert r.state is FaultState.CONFIRMED and r.magnitude == pytest.approx(-0.3 * nominal, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", [C, D])
+def test_the_not_estimable_thresholds_are_strict(name):
+    """Entry when the expected separation is below h_clear / 2, exit when it is no longer below
+    h_clear: exactly at either threshold the fault is estimable.  theta = -1/4 and H = 2 s make
+    the separation 1/2 theta^2 I H = I / 16 exactly."""
+    th, nominal = _th(), _diagnoses()[0]._nominal[MULTIPLICATIVE[name]]
+    assert _diagnoses()[0].tuning.horizon_s == 2.0 and _diagnoses()[0].bank.mean[0, 7:9].tolist() == [0.0, 0.0]
+    rate = 8.0 * th.clear                                 # separation exactly h_clear / 2
+    assert 0.5 * 0.25 * 0.25 * rate * 2.0 == 0.5 * th.clear
+    for r in confirmed_both(name, -0.25, rate, rate):
+        assert r.info_rate == rate
+        assert r.state is FaultState.CONFIRMED and r.magnitude == -0.25 * nominal
+    rate = 16.0 * th.clear                                # separation exactly h_clear, flagged before
+    for r in confirmed_both(name, -0.25, rate, rate, unexcited=True, held=-700.0):
+        assert r.state is FaultState.CONFIRMED and not r.unexcited
 
 
 @pytest.mark.parametrize("name", [C, D])
