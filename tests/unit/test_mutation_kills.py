@@ -279,11 +279,11 @@ def test_an_ill_posed_best_explanation_is_not_isolable_once_it_beats_its_subsets
         assert r.candidates == ()
 
 
-def confirmable_both(j: tuple[str, ...], scores: dict) -> list[bool]:
+def confirmable_both(j: tuple[str, ...], scores: dict, ill: tuple = ()) -> list[bool]:
     """``ecu.fdi.decision.confirmable`` (with the oracle's ``_hidden``) and the kernel's
-    ``_confirmable`` (compiled) on the calibrated thresholds, nothing ill-posed."""
+    ``_confirmable`` (compiled) on the calibrated thresholds, ``ill`` the ill-posed hypotheses."""
     d, p = _diagnoses()
-    s, jj, ill = score_array(scores), index(j), ill_array()
+    s, jj, ill = score_array(scores), index(j), ill_array(*ill)
     return [confirmable(jj, s, d.hypotheses, ill, lambda i: d._hidden(i, jj), d.thresholds),
             dk._confirmable(jj, s, p._faults, p._subset, ill, p.bank.cov_t, p._fault_state, p._cf)]
 
@@ -299,6 +299,18 @@ def test_confirmation_ties_on_the_calibrated_thresholds():
     # a superset exactly h_isolate better justifies its extra fault: the subset is not confirmed
     assert confirmable_both((Y,), {(Y, D): best, (Y,): behind}) == [False, False]
     assert confirmable_both((Y,), {(Y, D): best, (Y,): math.nextafter(behind, math.inf)}) == [True, True]
+
+
+def test_an_ill_posed_superset_that_can_hide_the_minimum_fault_blocks_the_confirmation():
+    th = _th()
+    g_min = _diagnoses()[0].tuning.minimum_fault[FAULT_NAMES.index(S)]
+    edge = 0.5 * g_min * g_min / th.exclude
+    scores = {(C,): 40.0, (S, C): 41.0}
+    assert hidden_both(2.0 * edge) == [True, True]          # the superset can still hide a bias
+    assert confirmable_both((C,), scores, ill=((S, C),)) == [False, False]
+    assert confirmable_both((C,), scores) == [True, True]   # well posed: judged on its score only
+    assert hidden_both(0.5 * edge) == [False, False]        # ruled out
+    assert confirmable_both((C,), scores, ill=((S, C),)) == [True, True]
 
 
 def test_the_kernel_cusum_keeps_the_running_onset_on_a_tie():
