@@ -774,20 +774,35 @@ def test_the_confident_filters_never_learn_the_nuisance():
         assert np.all(mask[bank.active][:, 4:9] == 1.0)
 
 
-def test_detection_at_exactly_h_detect(monkeypatch):
-    """``detected`` when ``max_j W_j >= h_detect`` (oracle: the statistics after the step's CUSUM
-    are set through ``cusum_restart``; the kernel's comparison is the same line of diagnosis_step)."""
-    import ecu.fdi.diagnosis as diagnosis_module
+def test_detection_at_exactly_h_detect():
+    """``detected`` when ``max_j W_j >= h_detect``, on one real step of each implementation: the
+    statistic before the step is searched (on copies) so that the CUSUM lands on h_detect exactly."""
+    import copy
     th = _th()
+    j = index((D,))
     speed = float(_diagnoses()[0].grid.speeds_m_per_s[10])
-    for value, expected in ((th.detect, True), (math.nextafter(th.detect, -math.inf), False)):
-        after = score_array({(D,): value})[1:]
-        monkeypatch.setattr(diagnosis_module, "cusum_restart",
-                            lambda score, c, r, after=after: (after.copy(), np.zeros(after.size, dtype=bool)))
-        d = oracle()
-        d.step(np.zeros(4), 0.0, speed)
-        assert d.detected is expected, value
-        monkeypatch.undo()
+
+    def after(d, w: float) -> tuple[float, bool]:
+        probe = copy.deepcopy(d)
+        probe.scores[1:] = -math.inf
+        probe.scores[j] = w
+        probe.step(np.zeros(4), 0.0, speed)
+        return float(probe.scores[j]), probe.detected
+
+    for d in _diagnoses():
+        d.reset(np.zeros(4))
+        landed, _ = after(d, 10.0)
+        w = th.detect - (landed - 10.0)
+        for _ in range(64):                           # a few ulps around the estimate
+            landed, _ = after(d, w)
+            if landed == th.detect:
+                break
+            w = math.nextafter(w, -math.inf if landed > th.detect else math.inf)
+        else:
+            pytest.fail("no statistic lands on h_detect exactly")
+        assert after(d, w) == (th.detect, True), type(d).__name__
+        below, detected = after(d, math.nextafter(w, -math.inf))
+        assert below < th.detect and not detected, type(d).__name__
 
 
 def test_a_new_verdict_starts_estimable():
