@@ -121,8 +121,13 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"the kernel is imported from {where}, not from the copy {tree}")
         target = tree / TARGET
         clean = target.read_text()
+        # the control: the unmutated module as the mutants are written (ast.unparse), so that a
+        # kill is the mutation's and not the rewriting's
+        target.write_text(ast.unparse(ast.parse(clean)) + "\n")
         outcome, clean_s = run_tests(tree, env, 3600.0)
-        print(f"clean run (compile included) of {' '.join(SELECTION)}: {outcome} in {clean_s:.1f} s", flush=True)
+        target.write_text(clean)
+        print(f"clean run (unparsed module, compile included) of {' '.join(SELECTION)}: {outcome} in {clean_s:.1f} s",
+              flush=True)
         if outcome != "survived":
             return 1
         timeout = max(300.0, 3.0 * clean_s)
