@@ -13,6 +13,7 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+import dask
 import psutil
 import pyarrow.parquet as pq
 import pytest
@@ -84,6 +85,10 @@ def test_two_workers_over_loopback_tcp_equal_one_worker_byte_for_byte(reference,
         assert all(address.startswith("tcp://127.0.0.1:") for address in info["workers"])
         pids = client.run(os.getpid)
         assert len(set(pids.values())) == 2 and os.getpid() not in pids.values()     # worker processes
+        ticks = [*client.run(lambda dask_worker: dask_worker.periodic_callbacks["tick"].callback_time).values(),
+                 client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.periodic_callbacks["tick"].callback_time)]
+        assert ticks == [1000.0] * 3                # CLUSTER_SETTINGS: the 20-ms health check costs the runs CPU
+        assert set(client.run(dask.config.get, "distributed.worker.profile.enabled").values()) == {False}
         listening = [connection.laddr for process in [psutil.Process(), *map(psutil.Process, pids.values())]
                      for connection in process.net_connections(kind="inet") if connection.status == "LISTEN"]
         assert listening and all(address.ip == "127.0.0.1" for address in listening), listening
