@@ -19,7 +19,7 @@ import dataclasses
 import math
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import TextIO
 
 import numpy as np
@@ -155,31 +155,60 @@ def execute(specs: list[RunSpec], store: CampaignStore, batch_size: int, client=
     """
     finished = store.finished_ids()
     pending = [spec for spec in specs if spec.run_id not in finished]
-    work = iter(batches(pending, batch_size))
+    work = batches(pending, batch_size)
     report = progress or (lambda runs: None)
-    if client is None:
-        for batch in work:
-            store.write_batch(_rows(batch, run_batch(_payload(batch))))
-            report(len(batch))
-        return len(pending)
-    _execute_on(client, work, store, report, window)
+    tasks = ((_batch_key(batch), run_batch, (_payload(batch),)) for batch in work)
+    for index, results in run_tasks(tasks, client, window):
+        store.write_batch(_rows(work[index], results))
+        report(len(work[index]))
     return len(pending)
 
 
-def _execute_on(client, work: Iterator[list[RunSpec]], store: CampaignStore, report: Callable[[int], None],
-                window: int | None) -> None:
+def _batch_key(batch: list[RunSpec]) -> str:
+    return "sbw-batch-" + partition_name([spec.run_id for spec in batch])[5:21]
+
+
+#: One task of :func:`run_tasks`: a Dask key (None: Dask's own), a function and its arguments.
+Task = tuple[str | None, Callable, tuple]
+
+
+def run_tasks(tasks: Iterable[Task], client=None, window: int | None = None) -> Iterator[tuple[int, object]]:
+    """Run ``function(*args)`` of every task; yield ``(index of the task, result)`` as each finishes.
+
+    The one runner of the project: the campaign's batches (:func:`execute`) and the benchmarks'
+    Monte-Carlo runs go through it.  Without a client every task runs here, in order.  On a
+    client at most ``window`` tasks are in flight (default: twice the cluster's threads, at least
+    2; ``tasks`` is consumed lazily, so memory stays bounded), each submitted with
+    :data:`RETRIES` (a task that raises runs again; a task whose worker died is rescheduled by
+    the scheduler), its future released as soon as its result is here.  A task that fails on
+    every retry raises here (``KilledWorker`` or the task's exception).
+
+    Parameters
+    ----------
+    tasks : iterable of (key, function, args)
+        ``key``: the Dask key (unique among the tasks in flight), None for a fresh one.
+    client : distributed.Client, optional
+        Where to run; None runs in this process.
+    window : int, optional
+        Tasks in flight at once.
+    """
+    work = enumerate(tasks)
+    if client is None:
+        for index, (_, function, args) in work:
+            yield index, function(*args)
+        return
     from distributed import as_completed       # the in-process path needs no Dask
 
     window = window or max(2, 2 * sum(client.nthreads().values()))
-    in_flight: dict[str, list[RunSpec]] = {}
+    in_flight: dict[str, int] = {}
 
     def submit(queue: as_completed | None = None):
-        batch = next(work, None)
-        if batch is None:
+        index, (key, function, args) = next(work, (None, (None, None, None)))
+        if index is None:
             return None
-        key = "sbw-batch-" + partition_name([spec.run_id for spec in batch])[5:21]
-        future = client.submit(run_batch, _payload(batch), key=key, retries=RETRIES, pure=False)
-        in_flight[future.key] = batch
+        options = {} if key is None else {"key": key}
+        future = client.submit(function, *args, retries=RETRIES, pure=False, **options)
+        in_flight[future.key] = index
         if queue is not None:
             queue.add(future)
         return future
@@ -187,9 +216,8 @@ def _execute_on(client, work: Iterator[list[RunSpec]], store: CampaignStore, rep
     first = [future for future in (submit() for _ in range(window)) if future is not None]
     queue = as_completed(first)
     for future in queue:
-        results = future.result()
-        batch = in_flight.pop(future.key)
+        result = future.result()
+        index = in_flight.pop(future.key)
         future.release()
-        store.write_batch(_rows(batch, results))
-        report(len(batch))
+        yield index, result
         submit(queue)
