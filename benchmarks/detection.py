@@ -1,4 +1,4 @@
-"""Detection quality of the ECU and the baselines on the same plant runs, in a process pool.
+"""Detection quality of the ECU and the baselines on the same plant runs, on the campaign engine.
 
 Plan (every step seeded):
 
@@ -18,7 +18,6 @@ Plan (every step seeded):
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import math
 from collections.abc import Callable
@@ -36,8 +35,9 @@ from benchmarks.sweep import sweep_fault_free, sweep_faulty
 from ecu.calibration import load_calibration
 from ecu.fdi.core import EcuCore
 from ecu.fdi.model import FAULT_NAMES
+from sbwsim.campaigncluster import campaign_client
+from sbwsim.campaignrun import confirmed_alone_s, run_tasks
 from sbwsim.lockstep import Trace
-from sbwsim.campaignrun import confirmed_alone_s
 
 BASELINES = MappingProxyType({"paper-eq22": PaperEq22, "kalman-chi2": KalmanChi2,
                               "augmented-kf": AugmentedKalman})
@@ -127,37 +127,51 @@ def run_detection(plan: DetectionPlan, extra_periods: tuple[float, ...] = (),
     """Run the plan; return thresholds, records (per method and run) and the templates.
 
     ``extra_periods``: further periods to design an ECU template for (the speed benchmarks'
-    1 ms loop), built in the same pool.
+    1 ms loop), built on the same workers: a loopback ``LocalCluster`` of ``plan.jobs`` worker
+    processes (:func:`sbwsim.campaigncluster.campaign_client`; 0: this process).  See
+    :func:`detect_on`.
+    """
+    with campaign_client(plan.jobs) as client:
+        return detect_on(plan, extra_periods, progress, client)
+
+
+def detect_on(plan: DetectionPlan, extra_periods: tuple[float, ...] = (),
+              progress: Callable[[float], None] | None = None, client=None) -> dict:
+    """:func:`run_detection` on ``client`` (None: this process), through the campaign engine.
+
+    Every task (template, calibration run, evaluation) goes through
+    :func:`sbwsim.campaignrun.run_tasks`; the records do not depend on where they ran.
     """
     periods = tuple(dict.fromkeys((*plan.periods, *extra_periods)))
-    pool = concurrent.futures.ProcessPoolExecutor(max_workers=plan.jobs)
-    try:
-        template_futures = {p: pool.submit(build_template, p) for p in periods}
-        calibration_futures = {(p, s): pool.submit(calibration_task, p, s)
-                               for p in plan.periods for s in plan.calibration_seed_list}
-        total = len(calibration_futures) + len(plan.periods) * len(plan.scenarios) * plan.seeds
-        done = 0
-        levels: dict[tuple[str, float], list] = {}
-        for (period, _), future in calibration_futures.items():
-            for name, level in future.result().items():
-                levels.setdefault((name, period), []).append(np.asarray(level))
-            done += 1
-            if progress is not None:
-                progress(done / total)
-        thresholds = {period: {name: calibrate_thresholds(levels[(name, period)]).tolist() for name in BASELINES}
-                      for period in plan.periods}
-        templates = {p: f.result() for p, f in template_futures.items()}
-        tasks = [(p, sc, s) for p in plan.periods for sc in plan.scenarios for s in range(1, plan.seeds + 1)]
-        futures = {pool.submit(evaluation_task, p, sc, s, templates[p], thresholds[p]): (p, sc, s)
-                   for p, sc, s in tasks}
-        results: dict[tuple, list[dict]] = {}
-        for future in concurrent.futures.as_completed(futures):
-            results[futures[future]] = future.result()
-            done += 1
-            if progress is not None:
-                progress(done / total)
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    calibrations = [(p, s) for p in plan.periods for s in plan.calibration_seed_list]
+    tasks = [(p, sc, s) for p in plan.periods for sc in plan.scenarios for s in range(1, plan.seeds + 1)]
+    total = len(calibrations) + len(tasks)
+    done = 0
+    first = [*((None, build_template, (p,)) for p in periods), *((None, calibration_task, c) for c in calibrations)]
+    templates: dict[float, EcuCore] = {}
+    peaks: dict[tuple[float, int], dict[str, list[float]]] = {}
+    for index, result in run_tasks(first, client):
+        if index < len(periods):
+            templates[periods[index]] = result
+            continue
+        peaks[calibrations[index - len(periods)]] = result
+        done += 1
+        if progress is not None:
+            progress(done / total)
+    levels: dict[tuple[str, float], list] = {}
+    for (period, seed) in calibrations:                     # in seed order, whatever finished first
+        for name, level in peaks[(period, seed)].items():
+            levels.setdefault((name, period), []).append(np.asarray(level))
+    thresholds = {period: {name: calibrate_thresholds(levels[(name, period)]).tolist() for name in BASELINES}
+                  for period in plan.periods}
+    templates = {p: templates[p] for p in periods}
+    evaluations = ((None, evaluation_task, (p, sc, s, templates[p], thresholds[p])) for p, sc, s in tasks)
+    results: dict[tuple, list[dict]] = {}
+    for index, result in run_tasks(evaluations, client):
+        results[tasks[index]] = result
+        done += 1
+        if progress is not None:
+            progress(done / total)
     records = [record for task in tasks for record in results[task]]
     return {"thresholds": {str(p): t for p, t in thresholds.items()}, "records": records,
             "calibration_seeds": plan.calibration_seed_list, "templates": templates}

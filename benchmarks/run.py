@@ -1,7 +1,7 @@
 """``python -m benchmarks.run [--quick] [--jobs N] [--out PATH] [--doc PATH] [--figures DIR] [--render-only]``.
 
-Runs the detection-quality comparison (the ECU and three baselines on the same plant runs, in a
-process pool), then the speed benchmarks on the otherwise idle process, prints both tables and
+Runs the detection-quality comparison (the ECU and three baselines on the same plant runs, on the
+campaign engine: a loopback Dask cluster of ``--jobs`` workers), then the speed benchmarks on the otherwise idle process, prints both tables and
 writes ``benchmarks/results.json``, ``docs/benchmarks.md`` and the PNG figures.  ``--quick``
 (about a minute): 2 seeds of yaw-rate-step, paper-fig8, paper-fig9-11 and no-fault-60s at 10 ms,
 2 s real-time loops, a 20 s replay log and 1 simulated minute of RSS.  Exit 0 even when targets
