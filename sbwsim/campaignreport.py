@@ -9,6 +9,13 @@ Plots, each drawn when the campaign has its axes (the markdown says which were n
 * ``roc.png``: the trade-off over a ``false_alarms_per_hour`` (decision threshold) sweep:
   measured non-ok episodes and confirmed false alarms per hour against the detection delay.
 
+The records are streamed from the store's partitions (:meth:`~sbwsim.campaignstore.CampaignStore
+.iter_metrics`) and each is cut at once to its :class:`Digest` -- the numbers the report reads,
+about 0.7 kB against the 7 kB of a record's JSON and its parsed form -- so a campaign of 10^6 runs
+does not hold its records in memory.  A statistic sees the records of one group (a cell, a level
+of a plot, a threshold, a target's scenario and period) at a time, rebuilt from the digests in
+the campaign's order: the report is the same as from the whole records.
+
 ``python -m sbwsim.campaignreport CAMPAIGN.toml DIR`` rewrites the report of a store.
 """
 
@@ -38,6 +45,66 @@ def _save(figure: Figure, path: Path) -> None:
     figure.savefig(path, dpi=_DPI)
 
 
+#: The keys of an injection (``metrics["faults"][i]``) the report's statistics read.
+_FAULT_KEYS = ("target", "detected", "detection_delay_s", "isolated", "isolation_delay_s", "rmse_rel",
+               "ends_after_run", "clear_delay_s", "cycles", "flaps", "stale", "wrong_confirmations")
+_RUN_KEYS = ("duration_s", "false_alarms", "false_alarms_per_min", "non_ok_episodes_per_min", "non_ok_time_s")
+
+
+#: Stands in a :class:`Digest` for a key its record lacks.
+_ABSENT = object()
+
+
+class Digest(tuple):
+    """What the report reads of one run record, as flat tuples of values (see :func:`digest`)."""
+
+    __slots__ = ()
+
+
+def _values(table: dict, keys: tuple[str, ...]) -> tuple:
+    return tuple(_intern(table.get(key, _ABSENT)) for key in keys)
+
+
+def _intern(value: object) -> object:
+    return sys.intern(value) if isinstance(value, str) else value
+
+
+def _pairs(values: tuple, keys: tuple[str, ...]) -> dict:
+    return {key: value for key, value in zip(keys, values) if value is not _ABSENT}
+
+
+def digest(record: dict) -> Digest:
+    """The :class:`Digest` of a run ``record``: its scenario, period, noise, confirmed-alone times,
+    the :data:`_RUN_KEYS` metrics, the number of non-ok episodes, the candidates of each
+    not-isolable episode and per injection the :data:`_FAULT_KEYS` (strings interned: one
+    fault name or scenario name object for every run).  About 0.7 kB, against the 7 kB of a
+    record's JSON and its parsed form."""
+    metrics = record["metrics"]
+    return Digest((_intern(record["scenario"]), record["period_s"], record["noise"],
+                   tuple((_intern(name), value) for name, value in record["confirmed_alone_s"].items()),
+                   _values(metrics, _RUN_KEYS), len(metrics["non_ok_episodes"]),
+                   tuple(tuple(map(_intern, episode["candidates"])) for episode in metrics.get("not_isolable", ())),
+                   tuple(_values(fault, _FAULT_KEYS) for fault in metrics["faults"])))
+
+
+def as_record(digest: Digest) -> dict:
+    """A run record rebuilt from its :class:`Digest`: every key the report's statistics read.
+
+    ``non_ok_episodes`` holds as many (empty) episodes as the run had, ``not_isolable`` each
+    episode's ``candidates``.
+    """
+    scenario, period, noise, alone, run, episodes, not_isolable, faults = digest
+    metrics = dict(_pairs(run, _RUN_KEYS), non_ok_episodes=[{}] * episodes,
+                   not_isolable=[{"candidates": list(candidates)} for candidates in not_isolable],
+                   faults=[_pairs(fault, _FAULT_KEYS) for fault in faults])
+    return {"scenario": scenario, "period_s": period, "noise": noise, "confirmed_alone_s": dict(alone),
+            "metrics": metrics}
+
+
+def _faults(digest: Digest) -> list[dict]:
+    return [_pairs(fault, _FAULT_KEYS) for fault in digest[7]]
+
+
 def _levels(values: list[float]) -> tuple[list[float], np.ndarray]:
     """The distinct values (up to 12) or :data:`BINS` equal-width bin centres, and each value's level."""
     distinct = sorted(set(values))
@@ -48,10 +115,10 @@ def _levels(values: list[float]) -> tuple[list[float], np.ndarray]:
     return list((edges[:-1] + edges[1:]) / 2), index
 
 
-def _pooled(runs: list[tuple[dict, dict]], axes: tuple[str, ...]) -> dict[tuple, list[dict]]:
-    groups: dict[tuple, list[dict]] = {}
-    for cell, record in runs:
-        groups.setdefault(tuple(cell[a] for a in axes), []).append(record)
+def _pooled(runs: list[tuple[dict, Digest]], axes: tuple[str, ...]) -> dict[tuple, list[Digest]]:
+    groups: dict[tuple, list[Digest]] = {}
+    for cell, run in runs:
+        groups.setdefault(tuple(cell[a] for a in axes), []).append(run)
     return groups
 
 
@@ -59,16 +126,19 @@ def _delays(records: list[dict], key: str) -> list[float]:
     return [math.inf if f[key] is None else f[key] for r in records for f in r["metrics"]["faults"]]
 
 
-def plot_heatmap(runs: list[tuple[dict, dict]], path: Path, seed: int) -> bool:
+def plot_heatmap(runs: list[tuple[dict, Digest]], path: Path, seed: int) -> bool:
     """Detection delay median over fault magnitude × speed; False when an axis is missing."""
     if not runs or not all(axis in runs[0][0] for axis in ("fault_magnitude", "speed_m_s")):
         return False
     magnitudes, mi = _levels([cell["fault_magnitude"] for cell, _ in runs])
     speeds, si = _levels([cell["speed_m_s"] for cell, _ in runs])
     grid = np.full((len(speeds), len(magnitudes)), np.nan)
+    groups: dict[tuple[int, int], list[Digest]] = {}
+    for (_, run), a, b in zip(runs, mi, si):
+        groups.setdefault((int(a), int(b)), []).append(run)
     for s in range(len(speeds)):
         for m in range(len(magnitudes)):
-            records = [record for (cell, record), a, b in zip(runs, mi, si) if a == m and b == s]
+            records = [as_record(run) for run in groups.get((m, s), [])]
             stat = quantile_ci(_delays(records, "detection_delay_s"), 0.5, seed) if records else None
             if stat is not None:
                 grid[s, m] = stat["value"] if math.isfinite(stat["value"]) else np.nan
@@ -91,15 +161,17 @@ def _first_numeric_axis(campaign: Campaign) -> str | None:
     return "fault_magnitude" if "fault_magnitude" in numeric else (numeric[0] if numeric else None)
 
 
-def plot_isolation(runs: list[tuple[dict, dict]], axis_name: str | None, path: Path) -> bool:
+def plot_isolation(runs: list[tuple[dict, Digest]], axis_name: str | None, path: Path) -> bool:
     """Isolation rate (Wilson interval) over ``axis_name``; False without that axis or injections."""
     if axis_name is None or not runs:
         return False
     levels, index = _levels([cell[axis_name] for cell, _ in runs])
-    rates = []
-    for level in range(len(levels)):
-        faults = [f for (cell, record), i in zip(runs, index) if i == level for f in record["metrics"]["faults"]]
-        rates.append(proportion(sum(f["isolated"] for f in faults), len(faults)))
+    counts = [[0, 0] for _ in levels]                       # isolated, injections
+    for (_, run), level in zip(runs, index):
+        for fault in _faults(run):
+            counts[level][0] += fault["isolated"]
+            counts[level][1] += 1
+    rates = [proportion(isolated, injections) for isolated, injections in counts]
     if all(rate is None for rate in rates):
         return False
     x = [level for level, rate in zip(levels, rates) if rate is not None]
@@ -118,12 +190,13 @@ def plot_isolation(runs: list[tuple[dict, dict]], axis_name: str | None, path: P
     return True
 
 
-def roc_points(runs: list[tuple[dict, dict]], seed: int) -> list[dict]:
+def roc_points(runs: list[tuple[dict, Digest]], seed: int) -> list[dict]:
     """Per ``false_alarms_per_hour`` value: measured event rates per hour and detection delay median."""
     if not runs or "false_alarms_per_hour" not in runs[0][0]:
         return []
     points = []
-    for (threshold,), records in sorted(_pooled(runs, ("false_alarms_per_hour",)).items()):
+    for (threshold,), group in sorted(_pooled(runs, ("false_alarms_per_hour",)).items()):
+        records = [as_record(run) for run in group]
         hours = sum(r["metrics"]["duration_s"] for r in records) / 3600.0
         points.append({
             "false_alarms_per_hour": threshold,
@@ -207,18 +280,51 @@ def markdown(campaign: Campaign, cells: list[dict], drawn: dict[str, bool], verd
     return "\n".join(lines) + "\n"
 
 
+def stored_runs(store: CampaignStore, specs: list[RunSpec]) -> list[tuple[dict, Digest]]:
+    """``(cell, digest)`` of every run of ``specs`` the store holds, in the order of ``specs``.
+
+    The records are streamed (:meth:`CampaignStore.iter_metrics`) and each is cut to its
+    :func:`digest` as it is read; a run the store holds twice counts once.
+    """
+    positions: dict[str, list[int]] = {}
+    for position, spec in enumerate(specs):
+        positions.setdefault(spec.run_id, []).append(position)
+    found: dict[int, Digest] = {}
+    for run_id, text in store.iter_metrics():
+        if run_id in positions and positions[run_id][0] not in found:
+            run = digest(json.loads(text))
+            for position in positions[run_id]:
+                found[position] = run
+    return [(specs[position].cell, found[position]) for position in sorted(found)]
+
+
+def _cell_statistics(runs: list[tuple[dict, Digest]], seed: int) -> list[dict]:
+    """:func:`~sbwsim.campaignstats.cell_statistics` per cell, one cell's records rebuilt at a time."""
+    return [cell_statistics(cell, [as_record(run) for run in group], seed) for cell, group in group_cells(runs)]
+
+
+def _verdicts(campaign: Campaign, runs: list[tuple[dict, Digest]]) -> list[dict]:
+    """The targets' verdicts over the runs of the targets' scenarios and periods (the rows of the others
+    are never looked at: :func:`~sbwsim.quality.summarize` makes each (scenario, period) row from its own runs)."""
+    if not campaign.targets:
+        return []
+    wanted = [(target.scenario, target.period_s) for target in campaign.targets]
+    records = [as_record(run) for _, run in runs
+               if any(run[0] == scenario and math.isclose(run[1], period) for scenario, period in wanted)]
+    return evaluate(campaign.targets, summarize(records))
+
+
 def write_report(store: CampaignStore, campaign: Campaign, specs: list[RunSpec]) -> Path:
     """Write ``report.md``, ``cells.json`` and the plots of the runs of ``specs`` in ``store``; return the md path."""
-    stored = store.records()
-    runs = [(spec.cell, json.loads(stored[spec.run_id][1])) for spec in specs if spec.run_id in stored]
+    runs = stored_runs(store, specs)
     directory = store.directory / REPORT_DIR
     directory.mkdir(parents=True, exist_ok=True)
-    cells = [cell_statistics(cell, records, campaign.seed) for cell, records in group_cells(runs)]
+    cells = _cell_statistics(runs, campaign.seed)
     drawn = {"detection_heatmap": plot_heatmap(runs, directory / "detection_heatmap.png", campaign.seed),
              "isolation_rate": plot_isolation(runs, _first_numeric_axis(campaign), directory / "isolation_rate.png")}
     points = roc_points(runs, campaign.seed)
     drawn["roc"] = plot_roc(points, directory / "roc.png")
-    verdicts = evaluate(campaign.targets, summarize([record for _, record in runs])) if campaign.targets else []
+    verdicts = _verdicts(campaign, runs)
     document = {"campaign": campaign.name, "runs": len(runs), "cells": cells, "roc": points, "targets": verdicts}
     atomic_write_bytes(directory / "cells.json", (json.dumps(jsonable(document), indent=1) + "\n").encode())
     path = directory / "report.md"

@@ -27,6 +27,7 @@ import hashlib
 import json
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import pyarrow as pa
@@ -157,6 +158,17 @@ class CampaignStore:
         pq.write_table(table, sink, compression="zstd")
         atomic_write_bytes(path, sink.getvalue().to_pybytes())
         return path
+
+    def iter_metrics(self, rows: int = 4096) -> Iterator[tuple[str, str]]:
+        """Every stored run as ``(run id, record JSON as written)``, streamed.
+
+        The partitions are read one at a time, ``rows`` rows at a time, and only their
+        ``run_id`` and ``metrics`` columns: memory stays bounded by a partition's record batch,
+        whatever the number of runs in the store.
+        """
+        for path in self.partitions():
+            for batch in pq.ParquetFile(path).iter_batches(batch_size=rows, columns=["run_id", "metrics"]):
+                yield from zip(batch.column("run_id").to_pylist(), batch.column("metrics").to_pylist())
 
     def records(self) -> dict[str, tuple[dict, str]]:
         """Every stored run: run id -> (cell, record JSON as written)."""

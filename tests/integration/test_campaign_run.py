@@ -3,8 +3,11 @@ resume after SIGKILL of the driver, a worker killed mid-task, and the report."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -20,9 +23,12 @@ import pytest
 
 from sbwsim import campaign
 from sbwsim.campaigncluster import campaign_client
+from sbwsim.campaignreport import markdown, write_report
 from sbwsim.campaignrun import execute
-from sbwsim.campaignspec import expand, load_campaign
+from sbwsim.campaignspec import Target, expand, load_campaign
+from sbwsim.campaignstats import cell_statistics, group_cells, jsonable, poisson_rate, quantile_ci
 from sbwsim.campaignstore import CampaignStore
+from sbwsim.quality import evaluate, summarize
 
 SHIPPED = Path(campaign.__file__).resolve().parent / "campaigns" / "yaw-step-sweep.toml"
 #: A campaign of 24 short runs (seconds in all).
@@ -202,3 +208,37 @@ def test_a_worker_killed_mid_task_is_retried(tmp_path):
     assert len(rows) == len(set(rows)) == 24
     assert _metrics(tmp_path / "out") == _metrics(reference)
     assert "at tcp://127.0.0.1:" in err
+
+
+def test_report_streams_the_store_and_equals_the_report_of_the_whole_records(reference, tmp_path, monkeypatch):
+    """write_report reads the partitions as a stream (never CampaignStore.records) and writes the
+    report the whole records give: same cells.json, same report.md, targets included."""
+    out, _ = reference
+    shutil.copytree(out / "runs", tmp_path / "runs")
+    targets = (Target("step detection", "yaw-rate-step", 0.01, "detection_p90", "<=", 0.05),
+               Target("isolation", "yaw-rate-step", 0.01, "isolation_rate", ">=", 0.99, "yaw_rate_sensor"),
+               Target("elsewhere", "paper-fig8", 0.01, "detection_p90", "<=", 0.05))
+    loaded = dataclasses.replace(load_campaign(SHIPPED), targets=targets)
+    specs = expand(loaded)
+    store = CampaignStore(tmp_path)
+    whole = store.records()
+    runs = [(spec.cell, json.loads(whole[spec.run_id][1])) for spec in specs if spec.run_id in whole]
+    cells = [cell_statistics(cell, records, loaded.seed) for cell, records in group_cells(runs)]
+    verdicts = evaluate(targets, summarize([record for _, record in runs]))
+    points = []
+    for threshold in sorted({cell["false_alarms_per_hour"] for cell, _ in runs}):
+        records = [record for cell, record in runs if cell["false_alarms_per_hour"] == threshold]
+        hours = sum(r["metrics"]["duration_s"] for r in records) / 3600.0
+        delays = [math.inf if f["detection_delay_s"] is None else f["detection_delay_s"]
+                  for r in records for f in r["metrics"]["faults"]]
+        points.append({"false_alarms_per_hour": threshold,
+                       "non_ok_episodes_per_h": poisson_rate(sum(len(r["metrics"]["non_ok_episodes"]) for r in records), hours),
+                       "false_alarms_per_h": poisson_rate(sum(r["metrics"]["false_alarms"] for r in records), hours),
+                       "detection_median_s": quantile_ci(delays, 0.5, loaded.seed)})
+    monkeypatch.setattr(CampaignStore, "records", lambda self: pytest.fail("the report loaded every record"))
+    path = write_report(store, loaded, specs)
+    drawn = {name: True for name in ("detection_heatmap", "isolation_rate", "roc")}
+    assert path.read_text() == markdown(loaded, cells, drawn, verdicts, len(runs))
+    assert [v["verdict"] for v in verdicts][-1] == "SKIP" and "## Targets" in path.read_text()
+    document = {"campaign": loaded.name, "runs": 36, "cells": cells, "roc": points, "targets": verdicts}
+    assert (tmp_path / "report" / "cells.json").read_text() == json.dumps(jsonable(document), indent=1) + "\n"

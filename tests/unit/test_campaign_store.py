@@ -43,6 +43,16 @@ def test_partitions_are_named_by_their_sorted_ids_and_never_written_twice(tmp_pa
     assert not list(store.runs.glob(".tmp-*"))
 
 
+def test_iter_metrics_streams_every_record_as_written(tmp_path):
+    store = CampaignStore.open(tmp_path / "s", {"digest": "d"}, resume=False)
+    for ids in (["r1", "r2", "r3"], ["r4"], ["r5", "r6"]):
+        store.write_batch(_rows(ids))
+    whole = {run_id: record for run_id, (_, record) in store.records().items()}
+    for rows in (1, 2, 4096):                                  # record batches smaller than a partition
+        streamed = list(store.iter_metrics(rows=rows))
+        assert len(streamed) == 6 and dict(streamed) == whole
+
+
 def test_open_cleans_temporaries_and_guards_the_store(tmp_path):
     store = CampaignStore.open(tmp_path / "s", {"digest": "d", "name": "c"}, resume=False)
     store.write_batch(_rows(["r1"]))
