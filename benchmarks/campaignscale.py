@@ -77,17 +77,22 @@ def _cpu_s(client) -> float:
     return sum(client.run(time.process_time).values())
 
 
-def _timed(specs: list[RunSpec], batch_size: int, client, repeat: int) -> tuple[float, float]:
-    """(best wall time, CPU time of that repetition) of the campaign over ``repeat`` repetitions [s]."""
-    best = (math.inf, math.inf)
+def _timed(specs: list[RunSpec], batch_size: int, client, repeat: int) -> tuple[float, float, float]:
+    """(best wall time, CPU time of that repetition, this process's CPU time in it) over ``repeat`` repetitions [s].
+
+    This process's CPU time is the driver's: with a ``LocalCluster`` it holds the scheduler and
+    the nannies too (every thread of the process counts).
+    """
+    best = (math.inf, math.inf, math.inf)
     for _ in range(repeat):
         with tempfile.TemporaryDirectory(prefix="sbw-scale-") as directory:
             store = CampaignStore.open(Path(directory), {"digest": "benchmark"}, resume=False)
             cpu = _cpu_s(client)
+            driver = time.process_time()
             started = time.perf_counter()
             execute(specs, store, batch_size, client)
             wall = time.perf_counter() - started
-            best = min(best, (wall, _cpu_s(client) - cpu))
+            best = min(best, (wall, _cpu_s(client) - cpu, time.process_time() - driver))
     return best
 
 
@@ -124,13 +129,14 @@ def measure(runs: int, batch_size: int, duration_s: float, tasks: int, repeat: i
     warm = campaign_specs(2, batch_size, duration_s / 2)
     run_batch([(spec.run_id, spec.body) for spec in warm])            # this process, warm
     result = {"runs": len(specs), "batch_size": batch_size, "duration_s": duration_s, "repeat": repeat}
-    result["serial_s"], result["cpu_serial_s"] = _timed(specs, batch_size, None, repeat)
+    result["serial_s"], result["cpu_serial_s"], _ = _timed(specs, batch_size, None, repeat)
     for workers in (1, 2):
         started = time.perf_counter()
         with campaign_client(workers) as client:
             result[f"startup_{workers}_s"] = time.perf_counter() - started
             _warm(client, warm)
-            result[f"wall_{workers}_s"], result[f"cpu_{workers}_s"] = _timed(specs, batch_size, client, repeat)
+            result[f"wall_{workers}_s"], result[f"cpu_{workers}_s"], result[f"driver_cpu_{workers}_s"] = _timed(
+                specs, batch_size, client, repeat)
             result[f"overhead_{workers}_s"] = overhead_per_task(client, tasks)
     result["rate_serial"] = len(specs) / result["serial_s"]
     result["rate_1"] = len(specs) / result["wall_1_s"]
@@ -147,14 +153,18 @@ def table(result: dict) -> str:
     """The result as the text table of docs/campaign-scaling.md."""
     n, b = result["runs"], result["batch_size"]
     tasks = math.ceil(n / b)
-    rows = [("backend", "wall [s]", "runs/s", "vs 1 worker", "CPU ms/run", "start-up [s]", "overhead/task [ms]"),
+    rows = [("backend", "wall [s]", "runs/s", "vs 1 worker", "CPU ms/run", "driver CPU ms/run", "start-up [s]",
+             "overhead/task [ms]"),
             ("this process (no Dask)", f"{result['serial_s']:.2f}", f"{result['rate_serial']:.2f}",
-             f"{result['rate_serial'] / result['rate_1']:.2f}", f"{1000 * result['cpu_serial_s'] / n:.1f}", "-", "-")]
+             f"{result['rate_serial'] / result['rate_1']:.2f}", f"{1000 * result['cpu_serial_s'] / n:.1f}", "-", "-",
+             "-")]
     for workers in (1, 2):
+        driver = result.get(f"driver_cpu_{workers}_s")          # absent in a JSON of an older version
         rows.append((f"LocalCluster, {workers} worker{'s' if workers > 1 else ''}",
                      f"{result[f'wall_{workers}_s']:.2f}", f"{result[f'rate_{workers}']:.2f}",
                      f"{result[f'rate_{workers}'] / result['rate_1']:.2f}",
-                     f"{1000 * result[f'cpu_{workers}_s'] / n:.1f}", f"{result[f'startup_{workers}_s']:.2f}", f"{1000 * result[f'overhead_{workers}_s']:.2f}"))
+                     f"{1000 * result[f'cpu_{workers}_s'] / n:.1f}", "-" if driver is None else f"{1000 * driver / n:.2f}",
+                     f"{result[f'startup_{workers}_s']:.2f}", f"{1000 * result[f'overhead_{workers}_s']:.2f}"))
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
     per_run = result["wall_1_s"] / n
@@ -205,6 +215,14 @@ def document(result: dict, command: str) -> str:
         "*vs 1 worker* is the speed-up. **CPU ms/run** is the CPU time the workers (or this process) spent "
         "per run: equal CPU per run at 1 and 2 workers means the engine adds no per-run cost, and a lower "
         "wall-time efficiency is time spent waiting for a core that another process held.",
+        "* **driver CPU ms/run**: the CPU time of this process (the driver, and with a `LocalCluster` its "
+        "scheduler and nannies) per run. On 2 cores with 2 workers it is taken from the runs. Most of it "
+        "is Dask's periodic work, not the campaign's: an idle 2-worker cluster with Dask's defaults cost "
+        "58 ms/s of CPU in the driver and 26 ms/s in each worker (the 20-ms event-loop health check of every "
+        "server, the 0.1-s memory monitors, the 0.5-s system monitor); `sbwsim.campaigncluster."
+        "CLUSTER_SETTINGS` brings it to about 12 and 5 ms/s. The campaign's own work in the driver (the "
+        "Parquet partition of each batch, the progress line) is below 0.5 ms per run, and a task's payload "
+        "is small (1.7 kB of specs for 16 runs, 1.2 kB of record JSON per run back).",
         "* **parallel efficiency** = rate(2 workers) / (2 x rate(1 worker)).",
         "* **overhead/task**: wall time per empty task (`run_batch([])`) pushed through the same client "
         "with the engine's window of tasks in flight: submit, schedule, run, return the result to the "
