@@ -25,10 +25,10 @@ from ecu.fdi.monitor import FaultState
 from ecu.fdi.observer import SlidingModeObserver
 from plant.scenario import load_scenario, scenario_with
 from sbwsim.lockstep import Trace, run_lockstep
+from tests.verdictcompare import assert_identical_verdicts
 
 SCENARIOS = sorted(p.stem for p in (Path(__file__).parents[2] / "plant" / "scenarios").glob("*.toml")
                    if not p.stem.endswith("-clean"))
-REL = 1e-9
 
 
 def test_observer_kernel_matches_numpy_over_ten_thousand_random_steps():
@@ -53,13 +53,7 @@ def test_observer_kernel_matches_numpy_over_ten_thousand_random_steps():
 
 
 def _compare(product: Trace, oracle: Trace) -> None:
-    for name in product.states:
-        changed = np.flatnonzero(product.states[name] != oracle.states[name])
-        assert changed.size == 0, (name, "first differing period", int(changed[0]) if changed.size else None)
-        a, b = product.reconstructed[name], oracle.reconstructed[name]
-        scale = max(float(np.max(np.abs(b))), 1e-300)
-        assert float(np.max(np.abs(a - b))) <= REL * scale, name
-    assert product.candidates == oracle.candidates
+    assert_identical_verdicts(product, oracle)
     np.testing.assert_allclose(product.estimated_state, oracle.estimated_state, rtol=0, atol=1e-9)
 
 

@@ -32,18 +32,8 @@ from ecu.fdi.diagnosis import FaultDiagnosis
 from ecu.fdi.model import FAULT_NAMES
 from ecu.fdi.monitor import FaultState
 from tests.integration.test_verdicts_fast import CASES, check_case, trace
+from tests.verdictcompare import assert_identical_verdicts
 
-REL = 1e-9
-
-
-def assert_identical(product, oracle) -> None:
-    for name in product.states:
-        changed = np.flatnonzero(product.states[name] != oracle.states[name])
-        assert changed.size == 0, (name, "first differing period", int(changed[0]) if changed.size else None)
-        a, b = product.reconstructed[name], oracle.reconstructed[name]
-        scale = max(float(np.max(np.abs(b))), 1e-300)
-        assert float(np.max(np.abs(a - b))) <= REL * scale, name
-    assert product.candidates == oracle.candidates
 
 
 # ------------------------------------------------------------------- thresholds (both paths)
@@ -922,14 +912,14 @@ def test_oracle_reaches_not_estimable_with_the_magnitude_held():
         assert np.all(np.abs(magnitude[unexcited] - true_fault) <= 0.1 * abs(true_fault))
         for other in (Y, S, D):
             assert not np.any(tr.states[other] == FaultState.CONFIRMED), other
-    assert_identical(product, oracle_trace)
+    assert_identical_verdicts(product, oracle_trace)
 
 
 def test_oracle_and_product_agree_on_two_simultaneous_faults():
     """8 s of paper-fig9-11 (yaw-rate sensor and damping faults at once): identical states and magnitudes."""
     product, oracle_trace = full_traces("paper-fig9-11", 4, 8.0)
     assert any(np.any(s == FaultState.CONFIRMED) for s in product.states.values())
-    assert_identical(product, oracle_trace)
+    assert_identical_verdicts(product, oracle_trace)
 
 
 # -------------------------------------------------- short runs on the oracle, against the truth
@@ -942,5 +932,5 @@ def test_oracle_short_run_verdicts_against_the_truth(name):
 @pytest.mark.parametrize("name", list(CASES))
 def test_product_and_oracle_give_identical_short_run_verdicts(name):
     product, oracle = trace(name, 1, True), trace(name, 1, False)
-    assert_identical(product, oracle)
+    assert_identical_verdicts(product, oracle)
     assert any(np.any(s != FaultState.OK) for s in product.states.values())      # not vacuous
