@@ -137,7 +137,7 @@ class EcuApp(FrameSender):
         self.drain(t)
         inputs = self.receiver.inputs(t)
         if self._last_k is not None and k - self._last_k > 1:
-            inputs = dataclasses.replace(inputs, periods=k - self._last_k)   # slots were missed
+            inputs = inputs._replace(periods=k - self._last_k)   # slots were missed
         self._last_k = k
         outputs = self.core.step(inputs)
         stats = self.stats

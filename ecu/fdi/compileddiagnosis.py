@@ -40,6 +40,7 @@ class CompiledFaultDiagnosis(FaultDiagnosis):
                             dtype=float)
         assert self._cf.size == dk.CF_SIZE
         self._grid_arrays = (self.grid.phi, self.grid.gamma, self.grid.d_phi, self.grid.d_gamma)
+        self._friction = (float(bank.friction_n_m), float(bank.friction_band_rad_per_s))   # F_c [N m], band [rad/s]
         self._states = np.zeros(4, dtype=np.int64)
         self._magnitudes = np.zeros(4)
         self._speed = math.nan
@@ -52,6 +53,14 @@ class CompiledFaultDiagnosis(FaultDiagnosis):
         self.bank.start(y)
         (self.scores, self.onset, self._fs, self._ist, self._baseline_mean,
          self._baseline_cov) = dk.empty_state(len(self.hypotheses))
+        # the arguments of diagnosis_step around the period's own (grid position, torque, friction,
+        # y), gathered once: the bank's arrays are allocated at construction and only written in
+        # place, these state arrays here (30 attribute reads a period saved)
+        bank = self.bank
+        self._head = (bank.mean_t, bank.cov_t, bank.gain_mask_t, bank._q, bank.hypothesis_of, bank.loglik,
+                      bank.innovation_t, bank.info_gain_t, bank.fault_mask, bank._onset, *self._grid_arrays)
+        self._tail = (bank._r_diag, self.scores, self.onset, self._fs, self._ist, self._baseline_mean,
+                      self._baseline_cov, self._faults, self._subset, self._fault_state, self._roles)
         self.started = True
 
     @property
@@ -76,15 +85,11 @@ class CompiledFaultDiagnosis(FaultDiagnosis):
             ill_row = np.array(self._ill_posed[self._grid_index(speed_m_per_s)], dtype=bool)
             self._position = self.grid.index(speed_m_per_s) + (ill_row,)
         i, w, ill = self._position
-        g = self._grid_arrays
-        bank.challengers_armed = self.detected             # rows a coasted period predicts
-        best = dk.diagnosis_step(
-            bank.mean_t, bank.cov_t, bank.gain_mask_t, bank._q, bank.hypothesis_of, bank.loglik, bank.innovation_t,
-            bank.info_gain_t, bank.fault_mask, bank._onset, g[0], g[1], g[2], g[3], i, w, float(torque_n_m),
-            float(bank.friction_n_m), float(bank.friction_band_rad_per_s), np.ascontiguousarray(y, dtype=float),
-            bank._r_diag, self.scores, self.onset, self._fs, self._ist, self._baseline_mean, self._baseline_cov,
-            self._faults, self._subset, self._fault_state, self._roles, ill, self._cf, self._states,
-            self._magnitudes)
+        detected = bool(self._ist[dk.DETECTED])
+        bank.challengers_armed = detected                   # rows a coasted period predicts
+        best = dk.diagnosis_step(*self._head, i, w, float(torque_n_m), *self._friction,
+                                 np.ascontiguousarray(y, dtype=float), *self._tail, ill, self._cf, self._states,
+                                 self._magnitudes)
         codes = tuple(self._states.tolist())
         named = self._named.get(codes)
         if named is None:                                   # a combination of states seen first now
@@ -92,4 +97,5 @@ class CompiledFaultDiagnosis(FaultDiagnosis):
             named = self._named[codes] = (states, tuple(name for name, s in states.items()
                                                         if s is FaultState.NOT_ISOLABLE))
         magnitudes = dict(zip(FAULT_NAMES, self._magnitudes.tolist()))
-        return Verdict(dict(named[0]), magnitudes, named[1], bool(self._ist[dk.DETECTED]), self.hypotheses[best])
+        # the cached states dict itself: a Verdict is read, never written (EcuCore copies it out)
+        return Verdict(named[0], magnitudes, named[1], bool(self._ist[dk.DETECTED]), self.hypotheses[best])

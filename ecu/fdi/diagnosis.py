@@ -21,8 +21,8 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,9 +35,8 @@ from ecu.fdi.sensitivity import SpeedGrid
 _NOMINAL_KEYS = {"cornering_stiffness": 0, "damping": 1}
 
 
-@dataclasses.dataclass(frozen=True)
-class Verdict:
-    """Outcome of one period.
+class Verdict(NamedTuple):
+    """Outcome of one period (immutable; a named tuple: one is built every period).
 
     Attributes
     ----------

@@ -37,7 +37,7 @@ from ecu.fdi import kernel
 #: so after a change of ``kernel.py`` alone the cache would keep linking the old bank code in (a
 #: silently wrong period).  Changing ``kernel.py`` therefore changes this line too
 #: (``tests/unit/test_fdi_compiled.py`` checks the hash), which invalidates the cache.
-KERNEL_SOURCE_SHA256 = "35bf254c338d423a7988083c6ce9f38ba71168661dda5c042f979a4b748a735c"
+KERNEL_SOURCE_SHA256 = "c92278bf985ddb6fde94da7fabeb25240ca64fdfe82618b8a557746c91128a31"
 
 # fs
 END_SCORE, RELEVEL_SCORE, GAP_RATE, GAP_PREVIOUS, INFO_RATE, HELD = 0, 1, 2, 3, 4, 6

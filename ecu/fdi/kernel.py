@@ -308,9 +308,14 @@ def seed_fresh(mean, cov, fresh, onset):
 
 
 @numba.njit(cache=True, fastmath=_FAST, error_model="numpy")
-def observer_step(z, y, u0, u1, phi, gamma, t_psi, gain_l, lambda_rho, delta, z_next, error, injection):
-    """One step of the discrete SMO (:meth:`SlidingModeObserver.step`) with ``u = [u0, u1]``;
-    writes ``z_next``, ``error`` and ``injection``; returns whether ``||e_y|| < delta`` (sliding)."""
+def observer_step(z, y, u0, u1, matrices, delta, out):
+    """One step of the discrete SMO (:meth:`SlidingModeObserver.step`) with ``u = [u0, u1]``.
+
+    ``matrices (5, 4, 4)`` = ``[Phi, Gamma (columns 0, 1), T Psi, L, lambda rho]`` (one array: one
+    argument to unbox per call instead of five); writes ``out (3, 4)`` = ``[z+, e_y, nu]``; returns
+    whether ``||e_y|| < delta`` (sliding)."""
+    phi, gamma, t_psi, gain_l, lambda_rho = matrices[0], matrices[1], matrices[2], matrices[3], matrices[4]
+    z_next, error, injection = out[0], out[1], out[2]
     norm2 = 0.0
     for a in range(4):
         error[a] = y[a] - z[a]                               # e_y = y - C z

@@ -13,7 +13,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -74,7 +73,7 @@ def test_dropped_frames_do_not_change_the_verdict(monkeypatch):
 
     def lossy(self, inputs):
         if rng.random() < 0.1:
-            inputs = dataclasses.replace(inputs, fresh=False)
+            inputs = inputs._replace(fresh=False)
         return step(self, inputs)
 
     monkeypatch.setattr(EcuCore, "step", lossy)
