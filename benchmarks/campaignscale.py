@@ -36,15 +36,17 @@ import json
 import math
 import os
 import platform
-import sys
 import tempfile
 import time
 from pathlib import Path
 
+from sbwbus.shell import OneLineArgumentParser, positive_int, positive_seconds, run_main
 from sbwsim.campaigncluster import campaign_client
 from sbwsim.campaignrun import execute, run_batch
 from sbwsim.campaignspec import RunSpec, expand, parse_campaign
 from sbwsim.campaignstore import CampaignStore
+
+PROG = "python -m benchmarks.campaignscale"
 
 CAMPAIGN = """\
 [campaign]
@@ -243,21 +245,29 @@ def document(result: dict, command: str) -> str:
         "expanded specs in memory (one scenario table per cell, shared by its seeds and periods).", ""])
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point: measure, print the table, optionally write JSON."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=192, help="runs per backend (default 192)")
-    parser.add_argument("--batch-size", type=int, default=16, help="runs per task (default 16)")
-    parser.add_argument("--duration", type=float, default=10.0, help="scenario duration [s] (default 10)")
-    parser.add_argument("--tasks", type=int, default=400, help="empty tasks for the overhead (default 400)")
-    parser.add_argument("--repeat", type=int, default=3, help="repetitions per backend, best kept (default 3)")
+def build_parser() -> OneLineArgumentParser:
+    parser = OneLineArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=positive_int, default=192, help="runs per backend (default 192)")
+    parser.add_argument("--batch-size", type=positive_int, default=16, help="runs per task (default 16)")
+    parser.add_argument("--duration", type=positive_seconds, default=10.0, help="scenario duration [s] (default 10)")
+    parser.add_argument("--tasks", type=positive_int, default=400, help="empty tasks for the overhead (default 400)")
+    parser.add_argument("--repeat", type=positive_int, default=3,
+                        help="repetitions per backend, best kept (default 3)")
     parser.add_argument("--json", type=Path, help="write the numbers here")
     parser.add_argument("--doc", type=Path, help="write the markdown page (docs/campaign-scaling.md) here")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: measure, print the table, optionally write JSON."""
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
     result = measure(args.runs, args.batch_size, args.duration, args.tasks, args.repeat)
     print(table(result))
     if args.doc:
-        command = "python -m benchmarks.campaignscale " + " ".join(sys.argv[1:] if argv is None else argv)
+        command = f"{PROG} " + " ".join(argv)
         args.doc.write_text(document(result, command.strip()))
     if args.json:
         args.json.write_text(json.dumps(result, indent=2) + "\n")

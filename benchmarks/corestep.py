@@ -16,11 +16,11 @@ from sbwbus.blas import limit_threads
 
 limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
 
+import argparse
 import copy
 import gc
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -31,11 +31,24 @@ from benchmarks.recording import record_plant
 from benchmarks.speed import STREAM_SCENARIO, _inputs
 from ecu.calibration import load_calibration
 from ecu.fdi.core import EcuCore
+from sbwbus.shell import OneLineArgumentParser, positive_int, run_main
+
+PROG = "python -m benchmarks.corestep"
+
+
+def build_parser() -> OneLineArgumentParser:
+    parser = OneLineArgumentParser(prog=PROG, description="The EcuCore.step row of the speed table, alone.")
+    parser.add_argument("rounds", metavar="ROUNDS", type=positive_int, nargs="?", default=3,
+                        help="rounds on fresh copies of one core (default 3)")
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    rounds = int(argv[0]) if argv else 3
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(namespace: argparse.Namespace, argv: list[str]) -> int:
+    rounds = namespace.rounds
     run = record_plant(STREAM_SCENARIO, 0.01, 1)
     template = EcuCore(load_calibration())
     inputs = _inputs(run)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -21,7 +22,9 @@ from ecu.calibration import load_calibration
 from ecu.fdi.core import EcuCore, EcuInputs
 from plant.scenario import load_scenario
 from plant.simulator import PlantSimulator
+from sbwbus.shell import OneLineArgumentParser, positive_seconds, run_main
 
+PROG = "python -m benchmarks.memory"
 SCENARIO = "no-fault-60s"
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -76,11 +79,29 @@ def bench_memory(minutes: float, period_s: float = 0.01) -> dict:
     return summarize(json.loads(done.stdout))
 
 
+def positive_minutes(text: str) -> float:
+    """``argparse`` type of ``--minutes``: a finite number of minutes > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (value > 0.0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a finite number of minutes > 0, got {text!r}")
+    return value
+
+
+def build_parser() -> OneLineArgumentParser:
+    parser = OneLineArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser.add_argument("--minutes", type=positive_minutes, default=10.0)
+    parser.add_argument("--period", type=positive_seconds, default=0.01)
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.memory")
-    parser.add_argument("--minutes", type=float, default=10.0)
-    parser.add_argument("--period", type=float, default=0.01)
-    args = parser.parse_args(argv)
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
     print(json.dumps(measure(args.minutes, args.period)))
     return 0
 

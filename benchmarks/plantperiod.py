@@ -34,7 +34,9 @@ from benchmarks.tables import format_speed
 from benchmarks.timing import Target, result, time_each
 from plant.scenario import load_scenario
 from plant.simulator import PLANT_SAMPLE_FIELDS, PlantSimulator
+from sbwbus.shell import OneLineArgumentParser, run_main
 
+PROG = "python -m benchmarks.plantperiod"
 PERIOD_S = 0.01
 PERIOD_TARGET = Target("median", "<=", 30.0)
 COMPILE_TARGET = Target("median", "<=", 10.0, unit="s")
@@ -108,15 +110,21 @@ def bench_plant_period(quick: bool = False, scenarios: Sequence[str] = SCENARIOS
     return rows + (bench_startup() if startup else [])
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.plantperiod",
-                                     description="Plant period: compiled kernel vs oracle.")
+def build_parser() -> OneLineArgumentParser:
+    parser = OneLineArgumentParser(prog=PROG, description="Plant period: compiled kernel vs oracle.")
     parser.add_argument("--quick", action="store_true", help="5 s per scenario instead of 20 s")
     parser.add_argument("--scenario", action="append", metavar="NAME",
                         help=f"scenario to run (repeatable; default: {', '.join(SCENARIOS)})")
     parser.add_argument("--no-startup", action="store_true",
                         help="skip the compile / cached-load / import subprocesses")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
     rows = bench_plant_period(args.quick, tuple(args.scenario or SCENARIOS),
                               startup=not args.no_startup)
     print(format_speed(rows))

@@ -36,8 +36,10 @@ from plant.scenario import load_scenario
 from sbwbus.candumplog import iter_frames
 from sbwbus.codec import load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH
+from sbwbus.shell import OneLineArgumentParser, positive_int, positive_seconds, run_main
 from sbwsim.buslockstep import BUS_LOG, run_bus_lockstep
 
+PROG = "python -m benchmarks.replayio"
 SCENARIO = "no-fault-60s"
 EPOCH_OFFSET_S = 1712345678.987654
 PERIOD_S = 0.01
@@ -143,12 +145,18 @@ def _first_tenth(path: Path, work: Path) -> Path:
     return short
 
 
+def build_parser() -> OneLineArgumentParser:
+    parser = OneLineArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=positive_seconds, default=20.0, help="log length [s]")
+    parser.add_argument("--repeat", type=positive_int, default=3, help="best of N for the readers")
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.replayio",
-                                     description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=20.0, help="log length [s]")
-    parser.add_argument("--repeat", type=int, default=3, help="best of N for the readers")
-    args = parser.parse_args(argv)
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
     with tempfile.TemporaryDirectory(prefix="replayio-") as tmp:
         work = Path(tmp)
         logs = record(work, args.seconds)

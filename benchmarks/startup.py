@@ -42,6 +42,9 @@ import threading
 import time
 from pathlib import Path
 
+from sbwbus.shell import OneLineArgumentParser, positive_int, run_main
+
+PROG = "python -m benchmarks.startup"
 #: Budget of the issue: process start -> first output frame, natively, import included [s].
 TARGET_S = 1.0
 
@@ -273,13 +276,18 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.startup", description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=5, help="repetitions of every measurement (default 5)")
+def build_parser() -> OneLineArgumentParser:
+    parser = OneLineArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=positive_int, default=5, help="repetitions of every measurement (default 5)")
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the rows as JSON")
-    args = parser.parse_args(argv)
-    if args.runs < 1:
-        parser.error(f"--runs = {args.runs} must be >= 1")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
     print(f"sbw-ecu start-up, {args.runs} runs each ({sys.executable}):", file=sys.stderr)
     rows = run(args.runs, progress=lambda text: print(text, file=sys.stderr))
     print(format_table(rows))

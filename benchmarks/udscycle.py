@@ -45,7 +45,9 @@ from plant.app import plant_requirements
 from sbwbus.clock import FakeClock
 from sbwbus.codec import load_database
 from sbwbus.dbc import DEFAULT_DBC_PATH
+from sbwbus.shell import OneLineArgumentParser, positive_int, run_main
 
+PROG = "python -m benchmarks.udscycle"
 PERIOD_S = 0.01
 REQUESTS = (b"\x19\x02\xff", b"\x22\x01\x00\x01\x02\x01\x10\x01\x13\x01\x14",
             b"\x19\x04\x5a\x03\x92\x01", b"\x3e\x00")
@@ -128,10 +130,17 @@ def run(load: str, ticks: int, template: EcuCore, codec, frames, directory: Path
             "step": sample_statistics(step_ns), "answered": answered, "writes": nvm.writes}
 
 
+def build_parser() -> OneLineArgumentParser:
+    parser = OneLineArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser.add_argument("--ticks", type=positive_int, default=2000, help="timed ticks per load (default %(default)s)")
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.udscycle", description=__doc__.splitlines()[0])
-    parser.add_argument("--ticks", type=int, default=2000, help="timed ticks per load (default %(default)s)")
-    args = parser.parse_args(argv)
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
     codec = load_database(DEFAULT_DBC_PATH, require=plant_requirements(False))
     template = EcuCore(load_calibration().with_period(PERIOD_S))
     frames = record_frames(codec, PERIOD_S, args.ticks + round(3.0 / PERIOD_S))
