@@ -31,7 +31,9 @@ import time
 from pathlib import Path
 
 from benchmarks.mutation import _apply, _preorder, _skip_ids, copy_tree
+from sbwbus.shell import OneLineArgumentParser, run_main
 
+PROG = "python -m benchmarks.kernel_mutation"
 ROOT = Path(__file__).resolve().parents[1]
 TARGET = "ecu/fdi/diagnosiskernel.py"
 #: the kernel's decision functions (the bank's arithmetic is kernel.py, tested against its oracle elsewhere)
@@ -90,13 +92,20 @@ def run_tests(tree: Path, env: dict, timeout_s: float) -> tuple[str, float]:
     return ("survived" if proc.returncode == 0 else "killed"), time.monotonic() - t0
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def build_parser() -> OneLineArgumentParser:
+    ap = OneLineArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("--all", action="store_true", help="every decision comparison, not the sample")
     ap.add_argument("--only", nargs="+", metavar="ID", help="these mutant ids (e.g. _decide:0)")
     ap.add_argument("--list", action="store_true", help="list the mutants and exit")
     ap.add_argument("--output", type=Path, help="write the outcomes (JSON)")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
     source = (ROOT / TARGET).read_text()
     mutants = enumerate_mutants(source)
     if args.list:

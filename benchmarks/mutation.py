@@ -39,7 +39,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from sbwbus.shell import OneLineArgumentParser, run_main
+
+PROG = "python -m benchmarks.mutation"
 ROOT = Path(__file__).resolve().parents[1]
+#: the project's packages, imported by the parent from the copied tree (:func:`prepare`)
+PACKAGES = ("ecu", "plant", "sbwbus", "sbwsim")
 TARGETS = {"decision": "ecu/fdi/decision.py", "diagnosis": "ecu/fdi/diagnosis.py"}
 MODULES = {"decision": "ecu.fdi.decision", "diagnosis": "ecu.fdi.diagnosis"}
 #: fast first: pytest stops at the first failure (``-x``)
@@ -259,9 +264,18 @@ def copy_tree(tree: Path, selection: list[str], worktree: bool) -> str:
     return head
 
 
+def _project_modules() -> list[str]:
+    return [name for name in sys.modules if name.split(".")[0] in PACKAGES]
+
+
 def prepare(tree: Path) -> None:
-    """Import the copied tree once in this (parent) process and warm its memoised tables."""
+    """Import the copied tree once in this (parent) process and warm its memoised tables.
+
+    The modules of the project imported so far (the shell, :mod:`sbwbus.shell`, which read the
+    command line) are dropped first: every module of the project then comes from the copy."""
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    for name in _project_modules():
+        del sys.modules[name]
     sys.path.insert(0, str(tree))
     os.chdir(tree)
     from sbwbus.blas import limit_threads
@@ -276,15 +290,26 @@ def prepare(tree: Path) -> None:
     from ecu.fdi.core import speed_tables
     speed_tables(load_calibration().with_period(0.01))
     speed_tables(load_calibration())
+    for name in _project_modules():
+        where = getattr(sys.modules[name], "__file__", None)
+        if where is not None and not Path(where).resolve().is_relative_to(tree.resolve()):
+            raise SystemExit(f"{name} imported from {where}, not from the copy {tree}")
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def build_parser() -> OneLineArgumentParser:
+    ap = OneLineArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="decision.py only, unit tests only")
     ap.add_argument("--only", nargs="+", metavar="ID", help="re-run these mutant ids, print, write nothing")
     ap.add_argument("--worktree", action="store_true", help="test the working copy instead of HEAD")
     ap.add_argument("--output", type=Path, default=RESULTS)
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
     keys = ["decision"] if args.quick else list(TARGETS)
     if args.only:
         keys = sorted({i.split(":")[0] for i in args.only})
