@@ -21,6 +21,7 @@ the campaign's order: the report is the same as from the whole records.
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
@@ -30,11 +31,13 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from sbwbus.shell import OneLineArgumentParser, run_main
 from sbwsim.campaignspec import AXES, Campaign, RunSpec, expand, load_campaign
 from sbwsim.campaignstats import cell_statistics, group_cells, jsonable, poisson_rate, proportion, quantile_ci
 from sbwsim.campaignstore import CampaignStore, atomic_write_bytes
 from sbwsim.quality import evaluate, format_verdict, summarize, verdict_counts
 
+PROG = "python -m sbwsim.campaignreport"
 REPORT_DIR = "report"
 BINS = 8
 _DPI = 110
@@ -332,11 +335,22 @@ def write_report(store: CampaignStore, campaign: Campaign, specs: list[RunSpec])
     return path
 
 
+def build_parser() -> OneLineArgumentParser:
+    """Return the ``python -m sbwsim.campaignreport`` argument parser."""
+    parser = OneLineArgumentParser(prog=PROG, description="Rewrite the report of a campaign's store.")
+    parser.add_argument("campaign", metavar="CAMPAIGN.toml", help="the campaign file")
+    parser.add_argument("directory", metavar="DIR", type=Path, help="the campaign's store (its output directory)")
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m sbwsim.campaignreport CAMPAIGN.toml DIR``: rewrite the report of a store."""
-    campaign_path, directory = sys.argv[1:] if argv is None else argv
-    campaign = load_campaign(campaign_path)
-    print(write_report(CampaignStore(Path(directory)), campaign, expand(campaign)))
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
+    campaign = load_campaign(args.campaign)
+    print(write_report(CampaignStore(args.directory), campaign, expand(campaign)))
     return 0
 
 

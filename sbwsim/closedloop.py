@@ -27,7 +27,6 @@ limit_threads()  # before numpy: one BLAS thread (see sbwbus.blas)
 import argparse
 import dataclasses
 import math
-import sys
 
 import numpy as np
 
@@ -36,7 +35,7 @@ from ecu.fdi.core import EcuCore, EcuInputs
 from ecu.fdi.virtual import Qualifier
 from plant.scenario import Scenario, load_scenario
 from plant.simulator import PlantSimulator
-from sbwbus.shell import positive_int
+from sbwbus.shell import OneLineArgumentParser, positive_int, run_main
 
 #: Proportional gain [N m per rad/s]: a loop of ~1.7 rad/s on the SbW vehicle at 7 m/s (τ → δ is
 #: nearly an integrator through R_s; 200 already oscillates with the 10 ms period's delay).
@@ -46,6 +45,7 @@ MAX_TORQUE_N_M = 64.0
 FEEDBACKS = ("measured", "virtual")
 #: The yaw-rate sensor fault scenarios the study runs.
 SCENARIOS = ("yaw-rate-step", "yaw-rate-ramp")
+PROG = "python -m sbwsim.closedloop"
 
 
 def reference_rad_per_s(t: float) -> float:
@@ -149,11 +149,19 @@ def format_study(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def build_parser() -> OneLineArgumentParser:
+    """Return the ``python -m sbwsim.closedloop`` argument parser."""
+    parser = OneLineArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=positive_int, default=5, metavar="N", help="seeds 1..N (default 5)")
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m sbwsim.closedloop [--seeds N]``: print the study."""
-    parser = argparse.ArgumentParser(prog="python -m sbwsim.closedloop", description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=positive_int, default=5, metavar="N", help="seeds 1..N (default 5)")
-    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    return run_main(PROG, build_parser, _main, argv)
+
+
+def _main(args: argparse.Namespace, argv: list[str]) -> int:
     print(f"yaw-rate controller K = {GAIN_N_M_S_PER_RAD:g} N m s/rad, 10 ms; true tracking error r - gamma "
           f"[rad/s] over the fault window, median over seeds 1..{args.seeds}:")
     print(format_study(study(seeds=args.seeds)))
