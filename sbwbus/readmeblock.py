@@ -9,14 +9,17 @@ read it back (a contract test compares the two) and rewrite it in place.
 - :func:`block`: the stripped text between the markers;
 - :func:`replace_block`: the text with a new block between the markers;
 - :func:`update_file`: :func:`replace_block` on a file;
-- :func:`print_or_update`: the main of ``python -m MODULE ARG... [--update FILE]``.
+- :func:`print_or_update`: the main of ``python -m MODULE ARG... [--update FILE]`` (on the shared
+  shell, :func:`sbwbus.shell.run_main`).
 """
 
 from __future__ import annotations
 
-import sys
+import argparse
 from collections.abc import Callable, Sequence
 from pathlib import Path
+
+from sbwbus.shell import OneLineArgumentParser, run_main
 
 
 def block(text: str, begin: str, end: str) -> str:
@@ -37,10 +40,19 @@ def update_file(path: str | Path, begin: str, end: str, content: str) -> None:
     path.write_text(replace_block(path.read_text(), begin, end, content))
 
 
+class _IntermixedParser(OneLineArgumentParser):
+    """A :class:`~sbwbus.shell.OneLineArgumentParser` whose flags may stand between the
+    positional arguments (``A.json --update README.md B.json``)."""
+
+    def parse_args(self, args=None, namespace=None):  # type: ignore[override]
+        return self.parse_intermixed_args(args, namespace)
+
+
 def print_or_update(argv: Sequence[str] | None, render: Callable[[list[str]], str], begin: str,
-                    end: str) -> int:
-    """``python -m MODULE ARG... [--update FILE]``: print ``render(ARGS)``, or write it between the
-    markers of ``FILE``; return the exit status (0).
+                    end: str, *, prog: str, inputs: str = "FILE", nargs: str | int = "+") -> int:
+    """``prog INPUT... [--update FILE]``: print ``render(INPUTS)``, or write it between the
+    markers of ``FILE``; return the exit status (0; a bad command line is exit 2 with one line on
+    stderr, ``--help`` exit 0: :func:`sbwbus.shell.run_main`).
 
     Parameters
     ----------
@@ -50,16 +62,26 @@ def print_or_update(argv: Sequence[str] | None, render: Callable[[list[str]], st
         Makes the block from the other arguments.
     begin, end:
         The markers of the block in ``FILE``.
+    prog:
+        The program's name in its usage and error lines (``python -m MODULE``).
+    inputs, nargs:
+        The metavar and the ``argparse`` ``nargs`` of the other arguments (``"+"``: one or more;
+        ``1``: exactly one).
     """
-    args = list(sys.argv[1:] if argv is None else argv)
-    target = None
-    if "--update" in args:
-        index = args.index("--update")
-        target = Path(args[index + 1])
-        del args[index:index + 2]
-    text = render(args)
-    if target is None:
-        print(text)
-    else:
-        update_file(target, begin, end, text)
-    return 0
+    def build_parser() -> OneLineArgumentParser:
+        parser = _IntermixedParser(prog=prog, description="Print the generated block, or write it between "
+                                                          "its markers in FILE.")
+        parser.add_argument("inputs", nargs=nargs, metavar=inputs, help="what the block is rendered from")
+        parser.add_argument("--update", type=Path, metavar="FILE",
+                            help="write the block between the markers of FILE instead of printing it")
+        return parser
+
+    def body(namespace: argparse.Namespace, _argv: list[str]) -> int:
+        text = render(list(namespace.inputs))
+        if namespace.update is None:
+            print(text)
+        else:
+            update_file(namespace.update, begin, end, text)
+        return 0
+
+    return run_main(prog, build_parser, body, argv)

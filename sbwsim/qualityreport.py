@@ -53,7 +53,8 @@ def render(paths: list[Path]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Print the section rendered from the report files, or write it into ``--update FILE``."""
-    return print_or_update(argv, lambda args: render([Path(arg) for arg in args]), BEGIN, END)
+    return print_or_update(argv, lambda args: render([Path(arg) for arg in args]), BEGIN, END,
+                           prog="python -m sbwsim.qualityreport", inputs="REPORT.json")
 
 
 if __name__ == "__main__":

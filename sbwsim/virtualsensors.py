@@ -135,7 +135,8 @@ def readme_block(text: str) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Print the block rendered from ``REPORT.json``, or write it into ``--update FILE``."""
-    return print_or_update(argv, lambda args: render(Path(args[0])), BEGIN, END)
+    return print_or_update(argv, lambda args: render(Path(args[0])), BEGIN, END,
+                           prog="python -m sbwsim.virtualsensors", inputs="REPORT.json", nargs=1)
 
 
 if __name__ == "__main__":
