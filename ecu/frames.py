@@ -28,6 +28,7 @@ from ecu.inputs import InputReceiver
 from ecu.fdi.model import FAULT_NAMES
 from sbwbus.codec import Codec, MessageCodec
 from sbwbus.e2e import E2EProtector
+from sbwbus.errors import ConfigError
 
 #: Per fault: (state signal, magnitude signal, magnitude message, bit of NotIsolableMask).
 FAULT_SIGNALS: Mapping[str, tuple[str, str, str, int]] = MappingProxyType({
@@ -46,6 +47,16 @@ VIRTUAL_SIGNALS: Mapping[str, str] = MappingProxyType({
     "YawRateCorrected": "yaw_rate_rad_per_s", "SteerAngleCorrected": "steering_angle_rad",
     "SideslipEst": "sideslip_rad", "SideslipEstValid": "sideslip_valid",
 })
+#: Signals of ``EcuHealth``: the loop's ``overruns`` / ``worst_exec_s`` (arguments of
+#: :meth:`OutputEncoder.encode`) and fields of :class:`~ecu.inputs.RxCounters`.
+HEALTH_SIGNALS: Mapping[str, str] = MappingProxyType({
+    "LoopOverruns": "overruns", "WorstExecTime": "worst_exec_s", "RxErrorFrames": "error_frames",
+    "RxTimeouts": "timeouts",
+})
+#: Signals of ``EcuRxErrors``: fields of :class:`~ecu.inputs.RxCounters`.
+RX_ERROR_SIGNALS: Mapping[str, str] = MappingProxyType({
+    "RxBadDlc": "bad_dlc", "RxBadCrc": "bad_crc", "RxCounterErrors": "counter_errors", "RxUnknownIds": "unknown_ids",
+})
 FLAG_SUFFIXES = ("Timeout", "CrcError", "CounterError")
 OUTPUT_MESSAGES = (STATUS, "EcuSensorFault", "EcuParamFault", VIRTUAL, HEALTH, RX_ERRORS)
 #: ``{message: signals}`` the encoder needs in the DBC (for ``Codec.require``), DBC order.
@@ -54,8 +65,8 @@ OUTPUT_REQUIREMENTS: Mapping[str, tuple[str, ...]] = MappingProxyType({
     "EcuSensorFault": ("YrsFaultEst", "SasFaultEst"),
     "EcuParamFault": ("DeltaCafEst", "DeltaRsEst"),
     VIRTUAL: tuple(VIRTUAL_SIGNALS),
-    HEALTH: ("LoopOverruns", "WorstExecTime", "RxErrorFrames", "RxTimeouts"),
-    RX_ERRORS: ("RxBadDlc", "RxBadCrc", "RxCounterErrors", "RxUnknownIds"),
+    HEALTH: tuple(HEALTH_SIGNALS),
+    RX_ERRORS: tuple(RX_ERROR_SIGNALS),
 })
 
 
@@ -90,6 +101,18 @@ class OutputEncoder:
         self._magnitude_index = {}
         for fault, (_, signal, message, _) in FAULT_SIGNALS.items():
             self._magnitude_index[fault] = (message, self._messages[message].index(signal))
+        # where each value goes in the messages' value tuples (codec order), resolved once: a
+        # period fills lists by position instead of building and checking {signal: value} dicts
+        self._status_size = len(status.names)
+        self._observer_slot = status.index("ObserverStatus")
+        self._mask_slot = status.index("NotIsolableMask")
+        self._state_slots = tuple((fault, status.index(state), 1 << bit)
+                                  for fault, (state, _, _, bit) in FAULT_SIGNALS.items())
+        self._flag_slots = tuple((rx, tuple(status.index(signal) for signal in self._flag_names[name]))
+                                 for name, rx in receiver.messages.items() if name in self._flag_names)
+        self._virtual_fields = _fields_in_codec_order(codec, self._messages[VIRTUAL], VIRTUAL_SIGNALS)
+        self._health_fields = _fields_in_codec_order(codec, self._messages[HEALTH], HEALTH_SIGNALS)
+        self._errors_fields = _fields_in_codec_order(codec, self._messages[RX_ERRORS], RX_ERROR_SIGNALS)
 
     def encode(self, outputs: EcuOutputs, overruns: int, worst_exec_s: float
                ) -> list[tuple[int, bytes]]:
@@ -106,36 +129,46 @@ class OutputEncoder:
             frames.append((self._messages[name].frame_id, self._protectors[name].protect(values)))
         frames.append(self._virtual(outputs.virtual))
         counters = self.receiver.counters
+        loop = {"overruns": overruns, "worst_exec_s": worst_exec_s}
         health = self._messages[HEALTH]
-        frames.append((health.frame_id, health.encode(health.from_dict({
-            "LoopOverruns": overruns, "WorstExecTime": worst_exec_s,
-            "RxErrorFrames": counters.error_frames, "RxTimeouts": counters.timeouts}))))
+        frames.append((health.frame_id, health.encode(
+            [loop[field] if field in loop else getattr(counters, field) for field in self._health_fields])))
         errors = self._messages[RX_ERRORS]
-        frames.append((errors.frame_id, errors.encode(errors.from_dict({
-            "RxBadDlc": counters.bad_dlc, "RxBadCrc": counters.bad_crc,
-            "RxCounterErrors": counters.counter_errors, "RxUnknownIds": counters.unknown_ids}))))
+        frames.append((errors.frame_id, errors.encode([getattr(counters, field) for field in self._errors_fields])))
         return frames
 
     def _virtual(self, virtual: VirtualSensors) -> tuple[int, bytes]:
-        message = self._messages[VIRTUAL]
-        values = {signal: getattr(virtual, field) for signal, field in VIRTUAL_SIGNALS.items()}
-        values = {name: int(value) if isinstance(value, (bool, int)) else value
-                  for name, value in values.items()}
-        return message.frame_id, self._protectors[VIRTUAL].protect(message.from_dict(values))
+        values = [getattr(virtual, field) for field in self._virtual_fields]
+        values = [int(value) if isinstance(value, (bool, int)) else value for value in values]   # enums, flags
+        return self._messages[VIRTUAL].frame_id, self._protectors[VIRTUAL].protect(values)
 
     def _status(self, outputs: EcuOutputs) -> tuple[int, bytes]:
-        status = self._messages[STATUS]
-        values: dict[str, float] = dict.fromkeys(status.names, 0)
-        values["ObserverStatus"] = int(outputs.observer_status)
+        values: list[float] = [0] * self._status_size
+        values[self._observer_slot] = int(outputs.observer_status)
         mask = 0
-        for fault, (state_signal, _, _, bit) in FAULT_SIGNALS.items():
-            values[state_signal] = int(outputs.states[fault])
-            if fault in outputs.candidates:
-                mask |= 1 << bit
-        values["NotIsolableMask"] = mask
-        for name, flags in self.receiver.flags().items():
-            signals = self._flag_names.get(name)
-            if signals is not None:
-                for signal, flag in zip(signals, flags):
-                    values[signal] = int(flag)
-        return status.frame_id, self._protectors[STATUS].protect(status.from_dict(values))
+        states, candidates = outputs.states, outputs.candidates
+        for fault, slot, bit in self._state_slots:
+            values[slot] = int(states[fault])
+            if fault in candidates:
+                mask |= bit
+        values[self._mask_slot] = mask
+        for rx, (timeout, crc, counter) in self._flag_slots:   # InputReceiver.flags, by position
+            values[timeout] = int(rx.timed_out)
+            values[crc] = int(rx.crc.active)
+            values[counter] = int(rx.counter.active)
+        return self._messages[STATUS].frame_id, self._protectors[STATUS].protect(values)
+
+
+def _fields_in_codec_order(codec: Codec, message: MessageCodec, fields: Mapping[str, str]) -> tuple[str, ...]:
+    """The source field of each data signal of ``message``, in its codec order.
+
+    Raises
+    ------
+    ConfigError
+        The DBC gives ``message`` a data signal the ECU has no value for.
+    """
+    unknown = [name for name in message.names if name not in fields]
+    if unknown:
+        raise ConfigError(f"message '{message.name}' (0x{message.frame_id:03X}): data signal(s) {unknown} "
+                          f"the ECU has no value for (it sends {list(fields)})", codec.source)
+    return tuple(fields[name] for name in message.names)

@@ -70,6 +70,19 @@ def test_dbc_without_an_input_message_exits_2_naming_it(tmp_path, capsys):
     assert "no-speed.dbc" in line and "InsSpeed" in line
 
 
+def test_dbc_with_an_output_signal_the_ecu_has_no_value_for_exits_2_naming_it(tmp_path, capsys, channel):
+    text = DEFAULT_DBC_PATH.read_text()
+    old = ' SG_ RxUnknownIds : 48|16@1+ (1,0) [0|65535] "" TESTER\n'
+    assert old in text
+    bad = tmp_path / "spare.dbc"
+    bad.write_text(text.replace(old, ' SG_ RxUnknownIds : 48|8@1+ (1,0) [0|255] "" TESTER\n'
+                                     ' SG_ RxSpare : 56|8@1+ (1,0) [0|255] "" TESTER\n'))
+    assert main(["-i", "virtual", "-c", channel, "--dbc", str(bad), "--duration", "0.05"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[-1].startswith("sbw-ecu: error: "), lines       # after the start-up line, one error line
+    assert str(bad) in lines[-1] and "EcuRxErrors" in lines[-1] and "'RxSpare'" in lines[-1]
+
+
 @pytest.mark.parametrize("flags, expected", [
     (["--period", "abc"], "argument --period: must be a number of seconds > 0, got 'abc'"),
     (["--period", "0"], "argument --period: must be a finite number of seconds > 0, got '0'"),
