@@ -498,12 +498,17 @@ VERDICT_EDGE_PERIODS = 1
 
 
 #: The played bursts must reach the ECU away from the instant its tick drains the socket: a
-#: burst split over two ticks is an input the replay never sees.  The ECU's status frames leave
-#: 0.5-2.5 ms (guest) after the drain; the playback is aimed at PLAYBACK_LEAD_S after their
-#: phase, so the next drain is 7.5 ms minus that away (canplayer is only ever late), the
-#: previous one 2.5 ms plus that.  canplayer's delay from its exec to its first frame on the
-#: bus is measured first (:func:`player_start_delay`) and subtracted.
-PLAYBACK_LEAD_S = 0.0025
+#: burst drained by the wrong tick is an input the replay never sees.  The phase is measured on
+#: the ECU's status frames before the playback, while it idles on missing inputs: they leave
+#: ~0.5 ms (guest) after the drain.  The bursts are aimed at the middle of the period, ~5 ms
+#: after the drain, because both margins matter: a tick released late by more than the burst's
+#: offset drains the next period's burst early (seen: one release 2.3 ms late, no slot skipped,
+#: with bursts landing 0.7-2.2 ms after the phase), and a burst late by more than the rest of
+#: the period reaches the next drain.  canplayer's delay from its exec to its first frame on the
+#: bus is measured first (:func:`player_start_delay`) and subtracted; the bursts still land
+#: 0-2 ms before the aim (that delay varies by as much), hence PLAYBACK_LEAD_S = 5.5 ms after
+#: the phase for bursts at ~3.5-5.5 ms after it.
+PLAYBACK_LEAD_S = 0.0055
 CALIBRATION_RUNS = 3
 #: An ID outside the DBC, played before the ECU starts (no node reads it).
 CALIBRATION_FRAME = "7FF#00"
