@@ -12,7 +12,14 @@ Per received frame, in order (the first failing rule decides; every rule has a c
    (plant truth, the ECU's own frames) → ``not_for_ecu``, silently ignored;
 3. DLC != 8, remote or FD frame → ``bad_dlc``;
 4. E2E CRC bad → ``bad_crc``; counter repeated or out of sequence → ``counter_errors``
-   (E2E Profile 1 rules of :func:`sbwbus.e2e.e2e_check`);
+   (E2E Profile 1 rules of :func:`sbwbus.e2e.e2e_check`).  A *repeated* counter is a copy of
+   the last good frame (CAN's double reception after an error in the last EOF bit, a gateway
+   or a two-interface log carrying the frame twice): it is stale data, dropped and counted but
+   not debounced into the counter flag -- as AUTOSAR's E2E state machine counts
+   ``E2E_P_REPEATED`` neither as OK nor as an error.  A sender frozen on one frame is caught
+   by the timeout instead: a repeat never refreshes it, and after the timeout reset the E2E
+   reference, an ``INITIAL`` frame byte for byte the last accepted one is still a repeat (else
+   a frozen sender's next copy would pass and the timeout would flap);
 5. a value outside its DBC ``[min|max]`` (or NaN) → ``invalid_values``.
 
 A frame failing any rule is discarded: its data is never used and it does not refresh the
@@ -141,7 +148,7 @@ class CommFaultDebounce:
 class MessageRx:
     """Receive state of one input message: E2E, last good values, timeout, flags."""
 
-    __slots__ = ("codec", "timeout_s", "checker", "crc", "counter", "values", "last_good_s",
+    __slots__ = ("codec", "timeout_s", "checker", "crc", "counter", "values", "last_frame", "last_good_s",
                  "timed_out", "fresh", "_limits", "_protected")
 
     def __init__(self, codec: MessageCodec, config: RxConfig) -> None:
@@ -151,6 +158,7 @@ class MessageRx:
         self.crc = CommFaultDebounce(config.crc_debounce)
         self.counter = CommFaultDebounce(config.counter_debounce)
         self.values: tuple[float, ...] | None = None
+        self.last_frame = b""                     # the payload of the last accepted frame
         self.last_good_s: float | None = None     # the first supervision starts the clock
         self.timed_out = False
         self.fresh = False                        # a good frame since the last period's read
@@ -173,6 +181,9 @@ class MessageRx:
                 self.crc.error()
                 return False
             self.crc.ok()
+            if status is E2EStatus.REPEATED or (status is E2EStatus.INITIAL and data == self.last_frame):
+                counters.counter_errors += 1      # a copy of the last good frame: no new data
+                return False
             if not status.valid:
                 counters.counter_errors += 1
                 self.counter.error()
@@ -185,6 +196,7 @@ class MessageRx:
                 counters.invalid_values += 1
                 return False
         self.values = values
+        self.last_frame = data
         self.last_good_s = now_s
         self.timed_out = False
         self.fresh = True

@@ -256,21 +256,59 @@ def test_bad_crc_debounced_into_a_flag_that_clears_by_itself(bench):
     assert status(frames)["InsSpeedCounterError"] == 0
 
 
-def test_repeated_counter_is_counted_flagged_and_recovers(bench):
+def test_duplicated_frames_are_counted_and_dropped_without_a_flag(bench):
+    # every frame twice, byte for byte (CAN double reception, a gateway, a two-interface log):
+    # the copies are stale data, counted, never a counter fault that would hold the diagnosis
     bench.good_tick()
-    protector = bench.protectors["SasTorque"]
-    for _ in range(2):
-        bench.send_good(skip=("SasTorque",))
-        protector.counter = (protector.counter - 1) % 15        # resend the last counter
-        bench.send("SasTorque")
+    periods = 20
+    for k in range(periods):
+        for name in REQUIRED_SIGNALS:
+            data = bench.protectors[name].protect(GOOD[name])
+            bench.send(name, data=data)
+            bench.send(name, data=data)
         frames = bench.tick()
-    assert frames["EcuRxErrors"]["RxCounterErrors"] == 2
-    assert status(frames)["SasTorqueCounterError"] == 1
-    assert status(frames)["ObserverStatus"] == HOLDING
+        assert not any(v for key, v in status(frames).items() if key.endswith("Error")), k
+        assert status(frames)["ObserverStatus"] != HOLDING, k
+        assert bench.app.last_inputs.valid and bench.app.last_inputs.fresh, k
+    assert frames["EcuRxErrors"]["RxCounterErrors"] == periods * len(REQUIRED_SIGNALS)
     assert frames["EcuRxErrors"]["RxBadCrc"] == 0
-    for _ in range(4):
-        frames = bench.good_tick()
-    assert status(frames)["SasTorqueCounterError"] == 0
+
+
+def test_repeated_counter_with_other_data_is_dropped(bench):
+    bench.good_tick()
+    protector = bench.protectors["YrsYawRate"]
+    bench.send_good(skip=("YrsYawRate",))
+    bench.send("YrsYawRate", data=protector.protect((0.0,)))
+    protector.counter = (protector.counter - 1) % 15            # resend the last counter ...
+    bench.send("YrsYawRate", data=protector.protect((0.3,)))    # ... with a new value
+    frames = bench.tick()
+    assert bench.app.last_inputs.yaw_rate_rad_per_s == 0.0      # the copy's value is not used
+    assert frames["EcuRxErrors"]["RxCounterErrors"] == 1
+    assert status(frames)["YrsYawRateCounterError"] == 0
+
+
+def test_frozen_sender_times_out_and_stays_timed_out(bench):
+    # a sender stuck on one frame: every period the same bytes.  The copies never refresh the
+    # timeout, and after the timeout reset the E2E reference the next copy is still a copy
+    # (not a fresh INITIAL frame): the flag stays set, it does not flap
+    bench.good_tick()
+    frozen = bench.protectors["SasTorque"].protect(GOOD["SasTorque"])
+    bench.send_good(skip=("SasTorque",))
+    bench.send("SasTorque", data=frozen)
+    bench.tick()
+    timeouts = []
+    for _ in range(12):
+        bench.send_good(skip=("SasTorque",))
+        bench.send("SasTorque", data=frozen)
+        frames = bench.tick()
+        timeouts.append(status(frames)["SasTorqueTimeout"])
+        assert status(frames)["SasTorqueCounterError"] == 0
+    assert timeouts == [0, 0, 0] + [1] * 9                       # > 3 cycles of 10 ms, then held
+    assert status(frames)["ObserverStatus"] == HOLDING
+    assert frames["EcuRxErrors"]["RxCounterErrors"] == 12
+    for _ in range(2):
+        frames = bench.good_tick()                              # the sender moves on
+    assert status(frames)["SasTorqueTimeout"] == 0
     assert status(frames)["ObserverStatus"] != HOLDING
 
 

@@ -125,3 +125,41 @@ def test_a_hole_during_the_fault_keeps_it_confirmed(captures, tmp_path, codec):
     (fault,) = _metrics(log, tmp_path, codec, "holed")["faults"]
     assert fault["isolated"] and fault["cycles"] == 1 and fault["flaps"] == 0, fault
     assert fault["isolation_delay_s"] == pytest.approx(clean["isolation_delay_s"], abs=0.05)
+
+
+def duplicated(source, target, rate: float, seed: int, channel: str | None = None) -> int:
+    """Copy ``source`` to ``target`` with each sensor frame followed, with probability ``rate``,
+    by a byte-identical copy (on ``channel`` instead of the frame's own when given: a log of two
+    interfaces on one bus); return the number of copies."""
+    rng = random.Random(seed)
+    copies = 0
+    with open(source) as lines, open(target, "w") as out:
+        for line in lines:
+            out.write(line)
+            fields = line.split()
+            if fields[2].split("#")[0] in ALL and rng.random() < rate:
+                if channel is not None:
+                    fields[1] = channel
+                out.write(" ".join(fields) + "\n")
+                copies += 1
+    return copies
+
+
+def _diagnosis_frames(out) -> list[str]:
+    """The EcuFaultStatus .. EcuVirtualSensors frames (ID#data) of a replay's ecu.log."""
+    frames = [line.split()[2] for line in (out / "ecu.log").read_text().splitlines()]
+    return [frame for frame in frames if frame.split("#")[0] in ("200", "201", "202", "203")]
+
+
+@pytest.mark.parametrize(("rate", "channel"), [(1.0, None), (0.3, None), (1.0, "can1")])
+def test_duplicated_frames_leave_every_verdict_of_the_clean_log(captures, tmp_path, codec, rate, channel):
+    # CAN's double reception, a gateway loop or `candump any` on two interfaces of one bus: the
+    # copies repeat their E2E counter, are counted (RxCounterErrors) and change nothing else
+    replay(captures["paper-fig8"], tmp_path / "clean", codec, load_calibration())
+    log = tmp_path / "duplicated.log"
+    copies = duplicated(captures["paper-fig8"], log, rate, 1, channel)
+    assert copies > 0.8 * rate * len(ALL) * 1400
+    result = replay(log, tmp_path / "duplicated", codec, load_calibration())
+    assert _diagnosis_frames(tmp_path / "duplicated") == _diagnosis_frames(tmp_path / "clean")
+    (fault,) = result.metrics["faults"]
+    assert fault["isolated"] and fault["cycles"] == 1 and result.metrics["false_alarms"] == 0, fault

@@ -231,7 +231,7 @@ def test_crafted_bad_frames_are_counted_in_ecu_rx_errors(session, vcan_guest, vc
         seen = [rx_counters(s.values) for s in capture.samples("EcuRxErrors")
                 if s.timestamp > before]
         assert all(previous <= c <= expected for c in seen), f"{what}: {sorted(set(seen))}"
-        if "repeated" in what:                 # the good frame was accepted, one bad tolerated
+        if "repeated" in what:                 # the good frame was accepted, its copy dropped: no flag
             capture.wait_for_frame("EcuFaultStatus", lambda v: v["YrsYawRateTimeout"] == 0,
                                    since=before, timeout=30, what="YrsYawRate accepted")
             flags = {f for s in capture.samples("EcuFaultStatus") if s.timestamp > before
