@@ -8,6 +8,13 @@ posedness of every hypothesis) is precomputed at construction on the calibrated 
 speed change interpolates (model) or switches (observer gains) without blocking the period and
 without resetting any estimator or decision.
 
+Speed: the diagnosis runs on the calibrated speed grid only (``[speed_grid]``, 3..30 m/s as
+shipped).  Outside it the models would be extrapolated (a fault-free drive at 1 m/s or 40 m/s
+confirmed faults), so the core *suspends*: status ``SPEED_OUT_OF_RANGE``, filters stopped, last
+decisions held, virtual sensors not available; it restarts once the speed is back at least one
+grid step inside the grid (hysteresis: a speed hovering at the edge does not restart it every
+period).
+
 Inputs: a period whose inputs are not fresh (a dropped frame) or invalid (timeout, E2E error,
 out of range, NaN) is *coasted*: the filters predict without a measurement and the decisions
 stand.  After more than ``decision.max_coast_s`` the core holds its last decisions and restarts
@@ -54,6 +61,7 @@ class ObserverStatus(enum.IntEnum):
     SLIDING = 1
     HOLDING = 2
     REACHING = 3
+    SPEED_OUT_OF_RANGE = 4
 
 
 class EcuInputs(NamedTuple):
@@ -133,6 +141,12 @@ class EcuCore:
         self._coulomb_n_m = float(steering.coulomb_friction_n_m)       # F_c of tau_f = F_c tanh(dd / band)
         self._friction_band = float(steering.friction_band_rad_per_s)  # [rad/s]
         self.speed_m_per_s = calibration.vehicle.speed_m_per_s
+        low, high = float(self.grid.speeds_m_per_s[0]), float(self.grid.speeds_m_per_s[-1])
+        margin = min(float(self.grid.speeds_m_per_s[1]) - low, 0.25 * (high - low))   # one grid step
+        # the diagnosis' speed range [m/s]: left below low or above high, re-entered one step inside
+        self._speed_range = (low, high)
+        self._speed_reentry = (low + margin, high - margin)
+        self._speed_enabled = True
         self._observer_class = CompiledSlidingModeObserver if tuning.compiled else SlidingModeObserver
         self._grid_index = -1
         self._observer_speed = math.nan
@@ -154,8 +168,10 @@ class EcuCore:
         machine code is cached on disk) or loads from its cache (milliseconds)."""
         scratch = copy.deepcopy(self)
         y = (0.0, 0.01, 0.001, 0.0)
+        low, high = self._speed_range
+        speed = min(max(scratch.speed_m_per_s, low), high)    # a speed the diagnosis runs at
         for k, fresh in enumerate((True, True, True, False, True)):
-            scratch.step(EcuInputs(*y, 0.1 * k, scratch.speed_m_per_s, fresh=fresh))
+            scratch.step(EcuInputs(*y, 0.1 * k, speed, fresh=fresh))
 
     def _select_observer(self, speed_m_per_s: float) -> None:
         if speed_m_per_s == self._observer_speed:
@@ -180,8 +196,13 @@ class EcuCore:
         finite = all(map(math.isfinite, values)) and math.isfinite(inputs.torque_command_n_m)
         y = np.array(values, dtype=float)
         speed = inputs.speed_m_per_s
-        if math.isfinite(speed) and speed > 1.0:
-            self.speed_m_per_s = speed
+        if math.isfinite(speed):                           # NaN: an input fault, handled below
+            low, high = self._speed_range if self._speed_enabled else self._speed_reentry
+            self._speed_enabled = low <= speed <= high
+            if self._speed_enabled:
+                self.speed_m_per_s = speed
+        if not self._speed_enabled and inputs.valid and finite:
+            return self._suspend()                         # an input fault outranks the speed
         if not (inputs.valid and finite and inputs.fresh):
             known = inputs.torque_fresh and math.isfinite(inputs.torque_command_n_m)
             measured = inputs.valid and inputs.measurement_fresh and all(map(math.isfinite, values))
@@ -265,6 +286,20 @@ class EcuCore:
         estimate = (0.0, 0.0, 0.0, 0.0) if held or self._z is None else tuple(float(v) for v in self._z)
         return EcuOutputs(dict(last.states), dict(last.magnitudes), last.candidates, status, estimate,
                           last.detected)
+
+    def _suspend(self) -> EcuOutputs:
+        """Speed outside the calibrated range: the filters stop (restarted when it is back), the
+        last decisions are held, the virtual sensors are not available."""
+        self.diagnosis.started = False
+        self._z = None
+        self._torque = None
+        self._pending = []
+        self._reanchor = False
+        self._coasted = 0
+        self._status = ObserverStatus.SPEED_OUT_OF_RANGE
+        last = self._last
+        return EcuOutputs(dict(last.states), dict(last.magnitudes), last.candidates,
+                          ObserverStatus.SPEED_OUT_OF_RANGE, (0.0, 0.0, 0.0, 0.0), last.detected)
 
     def _predict(self, torque_n_m: float) -> None:
         """One coasted period under the mean torque ``torque_n_m``: filters and observer predict."""

@@ -108,7 +108,7 @@ DID_TABLE: tuple[DataIdentifier, ...] = (
     _d(0x0110, "fault_states", ">4B", "-", "live",
        "fault states in FAULT_NAMES order (0 ok, 1 suspected, 2 confirmed, 3 not isolable, 4 not estimable)"),
     _d(0x0111, "candidates", ">B", "-", "live", "not-isolable candidate mask (bit i: FAULT_NAMES[i])"),
-    _d(0x0112, "observer_status", ">B", "-", "live", "observer status (0 init, 1 sliding, 2 holding, 3 reaching)"),
+    _d(0x0112, "observer_status", ">B", "-", "live", "observer status (0 init, 1 sliding, 2 holding, 3 reaching, 4 speed out of range)"),
     _d(0x0113, "rx_counters", ">9H", "-", "live",
        "input health counters since start, saturating: " + ", ".join(RX_COUNTER_NAMES)),
     _d(0x0114, "speed", ">f", "m/s", "live", "vehicle speed"),

@@ -71,7 +71,8 @@ UNITS = {
 }
 
 FAULT_STATES = {0: "ok", 1: "suspected", 2: "confirmed", 3: "not_isolable", 4: "not_estimable"}
-OBSERVER_STATES = {0: "init", 1: "sliding", 2: "holding_input_invalid", 3: "reaching"}
+OBSERVER_STATES = {0: "init", 1: "sliding", 2: "holding_input_invalid", 3: "reaching",
+                   4: "holding_speed_out_of_range"}
 
 
 @pytest.fixture(scope="module")

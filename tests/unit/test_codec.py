@@ -233,7 +233,7 @@ def test_enumerations_saturate_to_the_last_defined_state(db):
     status = db["EcuFaultStatus"]
     values = [7, 9, -3, 0, 0] + [2] * 15 + [99]
     decoded = status.decode(status.encode(values))
-    assert decoded[:5] == (3, 4, 0, 0, 0) and decoded[5:20] == (1,) * 15
+    assert decoded[:5] == (4, 4, 0, 0, 0) and decoded[5:20] == (1,) * 15   # ObserverStatus max 4
     assert decoded[20] == 15
 
 
