@@ -10,10 +10,12 @@ without resetting any estimator or decision.
 
 Speed: the diagnosis runs on the calibrated speed grid only (``[speed_grid]``, 3..30 m/s as
 shipped).  Outside it the models would be extrapolated (a fault-free drive at 1 m/s or 40 m/s
-confirmed faults), so the core *suspends*: status ``SPEED_OUT_OF_RANGE``, filters stopped, last
-decisions held, virtual sensors not available; it restarts once the speed is back at least one
-grid step inside the grid (hysteresis: a speed hovering at the edge does not restart it every
-period).
+confirmed faults), so the core *suspends*: status ``SPEED_OUT_OF_RANGE``, filters paused, last
+decisions held, virtual sensors not available.  It resumes once the speed is back at least one
+grid step inside the grid (hysteresis: a speed hovering at the edge does not toggle it every
+period), re-anchoring the state estimates on the first measurement: fault magnitudes,
+statistics and decisions carry over, so a fault confirmed before a stop is still confirmed
+after it, and one that went away during the stop is cleared by the end test as usual.
 
 Inputs: a period whose inputs are not fresh (a dropped frame) or invalid (timeout, E2E error,
 out of range, NaN) is *coasted*: the filters predict without a measurement and the decisions
@@ -288,13 +290,11 @@ class EcuCore:
                           last.detected)
 
     def _suspend(self) -> EcuOutputs:
-        """Speed outside the calibrated range: the filters stop (restarted when it is back), the
-        last decisions are held, the virtual sensors are not available."""
-        self.diagnosis.started = False
-        self._z = None
-        self._torque = None
+        """Speed outside the calibrated range: the filters pause and the last decisions are held
+        (no virtual sensor); back in range the state estimates are re-anchored on the first
+        measurement, magnitudes, statistics and decisions carrying over (:meth:`step`)."""
+        self._reanchor = True
         self._pending = []
-        self._reanchor = False
         self._coasted = 0
         self._status = ObserverStatus.SPEED_OUT_OF_RANGE
         last = self._last

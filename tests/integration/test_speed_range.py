@@ -2,13 +2,15 @@
 
 Outside the grid (3..30 m/s as shipped) the models were extrapolated: a fault-free random drive
 confirmed faults at 1 m/s (12 times in 30 s), 2.5 m/s and 40 m/s.  The core now suspends there
-(``ObserverStatus.SPEED_OUT_OF_RANGE``: filters stopped, last decisions held, no virtual sensor)
-and restarts once the speed is back one grid step inside (hysteresis).
+(``ObserverStatus.SPEED_OUT_OF_RANGE``: filters paused, last decisions held, no virtual sensor)
+and resumes once the speed is back one grid step inside (hysteresis), re-anchored: decisions
+carry over.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import pytest
 
@@ -66,23 +68,35 @@ def test_the_grid_edges_are_diagnosed(template, speed):
     assert all(not confirmed(out) for _, _, out, _ in rows)
 
 
-def test_a_fault_is_held_through_a_stop_and_diagnosed_again_after_it(template):
+STOP = {"times": [0.0, 5.0, 6.0, 7.0, 8.0], "values": [7.0, 7.0, 1.5, 1.5, 7.0]}   # 5.73..7.37 s out
+
+
+def test_a_fault_stays_confirmed_through_a_stop(template):
     # yaw-rate sensor bias 4..10 s at 7 m/s; the car slows to 1.5 m/s over 5..6 s, stays, and
-    # is back at 7 m/s at 8 s: confirmed before, held while suspended, confirmed again after
-    profile = {"times": [0.0, 5.0, 6.0, 7.0, 8.0], "values": [7.0, 7.0, 1.5, 1.5, 7.0]}
-    scenario = scenario_with(load_scenario("yaw-rate-step"), speed=profile)
+    # is back at 7 m/s at 8 s: the confirmation is held while suspended and carries over the
+    # resumption (no clear and re-detect of a fault that never went away), then clears after 10 s
+    scenario = scenario_with(load_scenario("yaw-rate-step"), speed=STOP)
     rows = drive(template, scenario)
-    before = [out for t, v, out, _ in rows if 4.6 <= t < 5.0]
-    assert before and all(confirmed(out) == {"yaw_rate_sensor"} for out in before)
-    low = [(t, out) for t, v, out, _ in rows if v < 3.0]
-    assert low and all(out.observer_status is SUSPENDED for _, out in low)
-    assert all(confirmed(out) == {"yaw_rate_sensor"} for _, out in low)      # held, not cleared
-    # back in the range (>= 3.5 m/s on the way up: hysteresis), diagnosed again, and cleared
-    # after the fault ends at 10 s
-    assert all(out.observer_status in RUNNING for t, v, out, _ in rows if 8.1 <= t)
-    again = [out for t, _, out, _ in rows if 9.0 <= t < 10.0]
-    assert all(confirmed(out) == {"yaw_rate_sensor"} for out in again[-20:])
+    low = [out for _, v, out, _ in rows if v < 3.0]
+    assert low and all(out.observer_status is SUSPENDED for out in low)
+    assert all(confirmed(out) == {"yaw_rate_sensor"} for t, _, out, _ in rows if 4.6 <= t < 10.0)
+    assert all(out.observer_status in RUNNING for t, _, out, _ in rows if 7.5 <= t)
+    after = [abs(out.magnitudes["yaw_rate_sensor"] - truth) for t, _, out, truth in rows if 8.5 <= t < 10.0]
+    assert max(after) < 0.01                                  # the bias 0.03 rad/s, reconstructed
     assert all(not confirmed(out) for t, _, out, _ in rows if t >= 11.0)
+
+
+def test_a_fault_gone_during_a_stop_is_cleared_after_it(template):
+    base = load_scenario("yaw-rate-step")
+    fault = dataclasses.replace(base.faults[0], end_s=6.5)   # ends while the car stands
+    scenario = scenario_with(dataclasses.replace(base, faults=(fault,)), speed=STOP)
+    rows = drive(template, scenario)
+    assert all(confirmed(out) == {"yaw_rate_sensor"} for t, _, out, _ in rows if 4.6 <= t < 7.3)
+    resumed = min(t for t, v, out, _ in rows if t > 7.0 and out.observer_status in RUNNING)
+    cleared = min(t for t, _, out, _ in rows if t > resumed and not confirmed(out))
+    assert cleared - resumed <= 0.5, (resumed, cleared)
+    assert all(not confirmed(out) and out.states["yaw_rate_sensor"] is FaultState.OK
+               for t, _, out, _ in rows if t >= cleared + 0.5)
 
 
 def test_hysteresis_a_speed_at_the_edge_does_not_restart_every_period(template):
